@@ -1,0 +1,10 @@
+<!-- T priority intersection: major road W-E, the southern stem yields -->
+<nodes>
+    <node id="C" x="0.00" y="0.00" type="priority"/>
+    <node id="Wf" x="-250.00" y="0.00" type="priority"/>
+    <node id="Ws" x="-50.00" y="0.00" type="priority"/>
+    <node id="Ef" x="250.00" y="0.00" type="priority"/>
+    <node id="Es" x="50.00" y="0.00" type="priority"/>
+    <node id="Sf" x="0.00" y="-250.00" type="priority"/>
+    <node id="Ss" x="0.00" y="-50.00" type="priority"/>
+</nodes>

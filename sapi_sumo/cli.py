@@ -1,0 +1,92 @@
+"""Command line: `sapi-sumo <command>` / `python -m sapi_sumo <command>`.
+
+Every command has `--help`. Errors in the user's input (a bad network, scenario, density,
+shard or checkpoint) print one line naming the file and the problem and exit with status 2.
+Logging is configured here and only here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from sapi_sumo.config import ConfigError
+
+log = logging.getLogger("sapi_sumo")
+
+COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], str]] = {}
+
+
+def command(name: str, help_text: str, target: str):
+    """Register `add_arguments` for a command whose implementation is `module:function`."""
+
+    def deco(add_arguments: Callable[[argparse.ArgumentParser], None]):
+        COMMANDS[name] = (help_text, add_arguments, target)
+        return add_arguments
+
+    return deco
+
+
+@command("networks", "build every shipped network (or the named ones) with netconvert",
+         "sapi_sumo.commands.networks:main")
+def _networks(p: argparse.ArgumentParser) -> None:
+    p.add_argument("names", nargs="*", help="network names (default: all shipped)")
+    p.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    p.add_argument("--png", action="store_true", help="also draw networks/<name>/<name>.png")
+
+
+@command("simulate", "run SUMO simulations of scenarios at densities and record tracks",
+         "sapi_sumo.commands.simulate:main")
+def _simulate(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", action="append", default=None,
+                   help="scenario name or TOML path; repeatable; 'all' (default) for every one")
+    p.add_argument("--density", action="append", default=None,
+                   help="density level (low, medium, high, ...) or mean veh/h per approach; "
+                        "repeatable; default: every level of the scenario")
+    p.add_argument("--net", default=None,
+                   help="any SUMO .net.xml instead of the shipped scenarios (generic demand)")
+    p.add_argument("--runs", type=int, default=None, help="runs per density (default: scenario's)")
+    p.add_argument("--duration-s", type=float, default=None, help="recorded seconds per run")
+    p.add_argument("--out", type=Path, default=Path("tracks"), help="output folder [tracks]")
+    p.add_argument("--workers", type=int, default=None, help="worker processes [all cores]")
+    p.add_argument("--overwrite", action="store_true", help="re-run finished runs")
+
+
+@command("bench", "print measured speed and size figures of every stage", "sapi_sumo.bench:main")
+def _bench(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--only", action="append", default=None, help="run only this benchmark")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sapi-sumo", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (help_text, add_arguments, _target) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(asctime)s %(levelname)s %(message)s", datefmt="%H:%M:%S")
+    module_name, func_name = COMMANDS[args.command][2].split(":")
+    import importlib
+
+    func = getattr(importlib.import_module(module_name), func_name)
+    try:
+        return int(func(args) or 0)
+    except (ConfigError, FileNotFoundError) as exc:
+        print(f"sapi-sumo {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"sapi-sumo {args.command}: interrupted; finished outputs are kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

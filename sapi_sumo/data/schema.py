@@ -1,0 +1,125 @@
+"""The dataset's on-disk schema: read this module first.
+
+A dataset folder holds `manifest.json` and Parquet shards `<split>/<run_id>.parquet`
+(zstd-compressed, one row per sample). A sample is one vehicle (the *target*) over 27
+consecutive recorded steps of 0.4 s: m = 12 history steps and n = 15 future steps.
+
+Frames and units
+- World frame: SUMO's network coordinates, metres.
+- Sample frame: the target's ego frame at the LAST history step: origin at its centre, +y
+  along its heading, +x to its right. `history_xy_m` and `future_xy_m` are in this frame;
+  `origin_x_m`, `origin_y_m`, `origin_heading_rad` (math angle, counter-clockwise from world
+  +x) place it in the world, so any point p_ego maps back with scene.frames.ego_to_world.
+- Rasters: per history step t, two uint8 channels in the target's ego frame AT t (not the
+  sample frame): channel 0 = legally reachable areas (0 or 255), channel 1 = surrounding
+  traffic (0 where empty, else 255 * (1 - exp(-1 / (0.01 * s * v^2 + 1))), s = footprint
+  area m^2, v = speed m/s). Row 0 is the far end ahead; the target sits at the bottom-middle.
+  Stored as `raster` = fixed-size binary of 12 * 2 * H * W bytes, C order (12, 2, H, W).
+
+Columns
+  sample_id           str     "<run_id>/<vehicle_id>/<step of the last history point>"
+  split               str     train | val | test (by simulation run, never by sample)
+  run_id              str     "<scenario>-<density>-r<k>"
+  scenario, network   str
+  junction_kind       str     four_leg | t | <n>_leg for imported networks
+  control             str     signalised | priority | allway_stop | right_before_left | ...
+  density             str     level name or "<veh/h>vph"
+  seed                int64   SUMO seed of the run
+  vehicle_id, vclass  str
+  time_s              float64 simulation time of the last history step
+  speed_mps           float32 target speed at the last history step
+  distance_to_junction_m float32 distance of the last history position to the junction centre
+  movement            str     left | straight | right | u_turn | none: the SUMO connection the
+                              target takes through the junction in this window (from the
+                              internal lane it is on), "none" if it crosses none
+  lane_change_future  bool    the target's lane index changes on a normal edge in the future
+  stops_future        bool    the target's speed drops below 0.5 m/s in the future
+  origin_x_m, origin_y_m, origin_heading_rad  float64  the sample frame in the world
+  history_xy_m        list<float32>[24]  (12, 2) in the sample frame; the last row is (0, 0)
+  future_xy_m         list<float32>[30]  (15, 2) in the sample frame
+  raster              binary[12*2*H*W]   uint8 (12, 2, H, W)
+
+Schema metadata (key `sapi_sumo`): JSON with schema_version, raster_shape [12, 2, H, W],
+metres_per_px, d_m, step_s.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import pyarrow as pa
+
+SCHEMA_VERSION = 1
+HISTORY_STEPS = 12
+FUTURE_STEPS = 15
+WINDOW_STEPS = HISTORY_STEPS + FUTURE_STEPS
+STEP_S = 0.4
+SPLITS = ("train", "val", "test")
+MOVEMENTS = ("left", "straight", "right", "u_turn", "none")
+METADATA_KEY = b"sapi_sumo"
+
+
+@dataclass(frozen=True)
+class RasterShape:
+    height_px: int
+    width_px: int
+    channels: int = 2
+    steps: int = HISTORY_STEPS
+
+    @property
+    def shape(self) -> tuple[int, int, int, int]:
+        return (self.steps, self.channels, self.height_px, self.width_px)
+
+    @property
+    def nbytes(self) -> int:
+        return self.steps * self.channels * self.height_px * self.width_px
+
+
+def sample_schema(raster: RasterShape, metres_per_px: float, d_m: float) -> pa.Schema:
+    fields = [
+        ("sample_id", pa.string()),
+        ("split", pa.string()),
+        ("run_id", pa.string()),
+        ("scenario", pa.string()),
+        ("network", pa.string()),
+        ("junction_kind", pa.string()),
+        ("control", pa.string()),
+        ("density", pa.string()),
+        ("seed", pa.int64()),
+        ("vehicle_id", pa.string()),
+        ("vclass", pa.string()),
+        ("time_s", pa.float64()),
+        ("speed_mps", pa.float32()),
+        ("distance_to_junction_m", pa.float32()),
+        ("movement", pa.string()),
+        ("lane_change_future", pa.bool_()),
+        ("stops_future", pa.bool_()),
+        ("origin_x_m", pa.float64()),
+        ("origin_y_m", pa.float64()),
+        ("origin_heading_rad", pa.float64()),
+        ("history_xy_m", pa.list_(pa.float32(), HISTORY_STEPS * 2)),
+        ("future_xy_m", pa.list_(pa.float32(), FUTURE_STEPS * 2)),
+        ("raster", pa.binary(raster.nbytes)),
+    ]
+    meta = {
+        "schema_version": SCHEMA_VERSION,
+        "raster_shape": list(raster.shape),
+        "metres_per_px": metres_per_px,
+        "d_m": d_m,
+        "step_s": STEP_S,
+    }
+    return pa.schema(fields, metadata={METADATA_KEY: json.dumps(meta, sort_keys=True).encode()})
+
+
+def schema_metadata(schema: pa.Schema, source: str) -> dict:
+    """The `sapi_sumo` metadata of a shard schema; a foreign or old file is a clear error."""
+    raw = (schema.metadata or {}).get(METADATA_KEY)
+    if raw is None:
+        raise ValueError(f"{source}: not a sapi-sumo shard (no '{METADATA_KEY.decode()}' metadata)")
+    meta = json.loads(raw)
+    if meta.get("schema_version") != SCHEMA_VERSION:
+        raise ValueError(
+            f"{source}: schema version {meta.get('schema_version')} != {SCHEMA_VERSION} of this package"
+        )
+    return meta

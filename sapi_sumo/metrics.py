@@ -1,0 +1,329 @@
+"""Displacement metrics of the SAPI paper, as pure numpy functions.
+
+Every function takes predictions and ground truth of shape (N, T, 2): N samples, T future
+steps of STEP_S seconds, x/y in metres, both in the same frame (any frame: the metrics are
+distances). Torch tensors are accepted too and are copied to CPU numpy first.
+
+The same functions serve validation during training (through `MetricAccumulator`, batch by
+batch) and `make eval` (through `paper_metrics` and `breakdown` over a whole split), so the
+two report the same numbers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+STEP_S = 0.4
+"""Time between two trajectory steps, seconds (paper: 0.4 s)."""
+
+FUTURE_STEPS = 15
+"""Prediction horizon in steps (paper: n = 15, i.e. 6 s)."""
+
+# Future step k (0-based) lies (k + 1) * STEP_S seconds after the last history step, so the
+# step at t seconds has index round(t / STEP_S) - 1: 4 s -> 10 - 1 = 9, 6 s -> 15 - 1 = 14.
+STEP_4S = round(4.0 / STEP_S) - 1
+"""Index of the future step 4 s ahead (9, the 10th future step)."""
+
+STEP_6S = round(6.0 / STEP_S) - 1
+"""Index of the future step 6 s ahead (14, the last of FUTURE_STEPS)."""
+
+MISS_THRESHOLD_M = 2.0
+"""Default miss distance at 6 s, metres."""
+
+METRIC_KEYS = (
+    "fde_4s",
+    "fde_4s_std",
+    "fde_6s",
+    "fde_6s_std",
+    "ade_6s",
+    "miss_rate_2m_6s",
+    "count",
+)
+"""Keys of the dict returned by `paper_metrics` and `MetricAccumulator.compute`, in order."""
+
+
+def _as_array(x: Any) -> np.ndarray:
+    """Return `x` as a float64 numpy array; torch tensors are detached and moved to CPU."""
+    if hasattr(x, "detach"):  # torch.Tensor, without importing torch here
+        x = x.detach().cpu().numpy()
+    return np.asarray(x, dtype=np.float64)
+
+
+def _check_pair(pred: Any, gt: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Convert and validate a (pred, gt) pair; both must be (N, T, 2) of the same shape."""
+    pred_a, gt_a = _as_array(pred), _as_array(gt)
+    if pred_a.shape != gt_a.shape:
+        raise ValueError(f"pred shape {pred_a.shape} != gt shape {gt_a.shape}")
+    if pred_a.ndim != 3 or pred_a.shape[2] != 2:
+        raise ValueError(f"expected shape (N, T, 2), got {pred_a.shape}")
+    return pred_a, gt_a
+
+
+def _check_step(step: int, num_steps: int) -> None:
+    """Raise ValueError unless 0 <= step < num_steps."""
+    if not 0 <= step < num_steps:
+        raise ValueError(f"step {step} out of range for {num_steps} future steps")
+
+
+def displacement_errors(pred: Any, gt: Any) -> np.ndarray:
+    """Euclidean distance between prediction and ground truth at every step.
+
+    Args:
+        pred: predicted positions, (N, T, 2), metres.
+        gt: true positions, (N, T, 2), metres.
+
+    Returns:
+        (N, T) float64 distances, metres.
+    """
+    pred_a, gt_a = _check_pair(pred, gt)
+    return np.linalg.norm(pred_a - gt_a, axis=-1)
+
+
+def ade(pred: Any, gt: Any, horizon_steps: int = FUTURE_STEPS) -> float:
+    """Average displacement error over the first `horizon_steps` steps and all samples.
+
+    Args:
+        pred, gt: (N, T, 2), metres, with T >= horizon_steps.
+        horizon_steps: how many leading steps to average (15 = the 6 s ADE).
+
+    Returns:
+        Mean distance in metres; NaN when N == 0.
+    """
+    errors = displacement_errors(pred, gt)
+    if not 1 <= horizon_steps <= errors.shape[1]:
+        raise ValueError(f"horizon_steps {horizon_steps} out of range for {errors.shape[1]} steps")
+    if errors.shape[0] == 0:
+        return float("nan")
+    return float(errors[:, :horizon_steps].mean())
+
+
+def fde(pred: Any, gt: Any, step: int = STEP_6S) -> float:
+    """Mean final displacement error at future step index `step` (9 = 4 s, 14 = 6 s).
+
+    Args:
+        pred, gt: (N, T, 2), metres.
+        step: 0-based future step index.
+
+    Returns:
+        Mean distance at that step, metres; NaN when N == 0.
+    """
+    errors = displacement_errors(pred, gt)
+    _check_step(step, errors.shape[1])
+    if errors.shape[0] == 0:
+        return float("nan")
+    return float(errors[:, step].mean())
+
+
+def fde_std(pred: Any, gt: Any, step: int = STEP_6S) -> float:
+    """Standard deviation over samples of the displacement error at step index `step`.
+
+    This is the population std (ddof=0, divide by N), which is what a "mean +- std" over a
+    whole test split reports, and which `MetricAccumulator` reproduces exactly.
+
+    Args:
+        pred, gt: (N, T, 2), metres.
+        step: 0-based future step index.
+
+    Returns:
+        Std of the distance at that step, metres; NaN when N == 0.
+    """
+    errors = displacement_errors(pred, gt)
+    _check_step(step, errors.shape[1])
+    if errors.shape[0] == 0:
+        return float("nan")
+    return float(errors[:, step].std(ddof=0))
+
+
+def miss_rate(
+    pred: Any, gt: Any, threshold_m: float = MISS_THRESHOLD_M, step: int = STEP_6S
+) -> float:
+    """Fraction of samples whose error at step index `step` is strictly above `threshold_m`.
+
+    Args:
+        pred, gt: (N, T, 2), metres.
+        threshold_m: miss distance, metres; an error equal to it is a hit.
+        step: 0-based future step index.
+
+    Returns:
+        Fraction in [0, 1]; NaN when N == 0.
+    """
+    errors = displacement_errors(pred, gt)
+    _check_step(step, errors.shape[1])
+    if errors.shape[0] == 0:
+        return float("nan")
+    return float((errors[:, step] > threshold_m).mean())
+
+
+def per_step_errors(pred: Any, gt: Any) -> np.ndarray:
+    """Mean displacement error at each future step (the paper's error-vs-step curve).
+
+    Args:
+        pred, gt: (N, T, 2), metres.
+
+    Returns:
+        (T,) float64 mean distances, metres; all NaN when N == 0.
+    """
+    errors = displacement_errors(pred, gt)
+    if errors.shape[0] == 0:
+        return np.full(errors.shape[1], np.nan)
+    return errors.mean(axis=0)
+
+
+def paper_metrics(pred: Any, gt: Any) -> dict[str, float | int]:
+    """The paper's metrics over all samples.
+
+    Args:
+        pred, gt: (N, T, 2), metres, T >= FUTURE_STEPS.
+
+    Returns:
+        Dict with the keys of METRIC_KEYS: "fde_4s", "fde_4s_std", "fde_6s", "fde_6s_std",
+        "ade_6s" (metres), "miss_rate_2m_6s" (fraction) and "count" (N, int). The float
+        values are NaN when N == 0.
+    """
+    errors = displacement_errors(pred, gt)
+    return _metrics_from_errors(errors)
+
+
+def _metrics_from_errors(errors: np.ndarray) -> dict[str, float | int]:
+    """`paper_metrics` from a precomputed (N, T) error array."""
+    if errors.shape[1] < FUTURE_STEPS:
+        raise ValueError(f"need at least {FUTURE_STEPS} future steps, got {errors.shape[1]}")
+    if errors.shape[0] == 0:
+        return {**{key: float("nan") for key in METRIC_KEYS[:-1]}, "count": 0}
+    at_4s, at_6s = errors[:, STEP_4S], errors[:, STEP_6S]
+    return {
+        "fde_4s": float(at_4s.mean()),
+        "fde_4s_std": float(at_4s.std(ddof=0)),
+        "fde_6s": float(at_6s.mean()),
+        "fde_6s_std": float(at_6s.std(ddof=0)),
+        "ade_6s": float(errors[:, :FUTURE_STEPS].mean()),
+        "miss_rate_2m_6s": float((at_6s > MISS_THRESHOLD_M).mean()),
+        "count": int(errors.shape[0]),
+    }
+
+
+def _label_key(label: Any) -> str:
+    """JSON-friendly key of a group label: bools as "true"/"false", the rest via str()."""
+    if isinstance(label, (bool, np.bool_)):
+        return "true" if label else "false"
+    return str(label)
+
+
+def breakdown(
+    pred: Any, gt: Any, groups: Mapping[str, Any]
+) -> dict[str, dict[str, dict[str, float | int]]]:
+    """`paper_metrics` for every value of every grouping of the samples.
+
+    Each grouping is a label array of shape (N,), e.g. ``{"junction_kind": kinds,
+    "control": controls, "density": densities, "movement": movements}``. A boolean array
+    (a flag such as "changed lane" or "stopped") is a grouping like any other, with the two
+    values "true" and "false": both subsets are reported so that each grouping partitions
+    the samples and its counts sum to N.
+
+    Keys are strings (bools as "true"/"false", other labels through ``str()``), so the
+    result can be written as JSON directly; within a grouping they are sorted by label.
+    A label that no sample carries does not appear.
+
+    Args:
+        pred, gt: (N, T, 2), metres.
+        groups: grouping name -> (N,) label array (strings, ints or bools).
+
+    Returns:
+        grouping name -> label key -> metrics dict as returned by `paper_metrics`.
+    """
+    errors = displacement_errors(pred, gt)
+    num_samples = errors.shape[0]
+    result: dict[str, dict[str, dict[str, float | int]]] = {}
+    for name, labels in groups.items():
+        labels_a = np.asarray(labels.detach().cpu() if hasattr(labels, "detach") else labels)
+        if labels_a.shape != (num_samples,):
+            raise ValueError(
+                f"group {name!r}: labels have shape {labels_a.shape}, expected ({num_samples},)"
+            )
+        result[name] = {
+            _label_key(value): _metrics_from_errors(errors[labels_a == value])
+            for value in np.unique(labels_a)
+        }
+    return result
+
+
+class MetricAccumulator:
+    """Streaming `paper_metrics` (and `per_step_errors`) over batches.
+
+    Feeding the batches of a split one by one gives the same numbers as `paper_metrics` on
+    their concatenation, up to float rounding. The std of the 4 s and 6 s errors is merged
+    from per-batch means and sums of squared deviations (Chan et al.'s parallel update),
+    which is the sums-of-squares idea without the cancellation of sum(x^2) - N * mean^2.
+
+    Example:
+        >>> acc = MetricAccumulator()
+        >>> for pred, gt in batches:
+        ...     acc.update(pred, gt)
+        >>> acc.compute()["ade_6s"]
+    """
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every batch seen so far."""
+        self._count = 0
+        self._step_sums = np.zeros(FUTURE_STEPS)  # (T,) sum over samples of error, metres
+        self._misses = 0
+        # step index -> (mean, sum of squared deviations from the mean) of the error so far
+        self._moments = {STEP_4S: (0.0, 0.0), STEP_6S: (0.0, 0.0)}
+
+    def update(self, pred: Any, gt: Any) -> None:
+        """Add one batch: pred and gt of shape (B, T, 2), metres, T >= FUTURE_STEPS.
+
+        Steps past FUTURE_STEPS are ignored, as in `paper_metrics`.
+        """
+        errors = displacement_errors(pred, gt)
+        if errors.shape[1] < FUTURE_STEPS:
+            raise ValueError(f"need at least {FUTURE_STEPS} future steps, got {errors.shape[1]}")
+        errors = errors[:, :FUTURE_STEPS]
+        batch = errors.shape[0]
+        if batch == 0:
+            return
+        total = self._count + batch
+        for step, (mean, m2) in self._moments.items():
+            batch_mean = float(errors[:, step].mean())
+            batch_m2 = float(((errors[:, step] - batch_mean) ** 2).sum())
+            delta = batch_mean - mean
+            self._moments[step] = (
+                mean + delta * batch / total,
+                m2 + batch_m2 + delta**2 * self._count * batch / total,
+            )
+        self._step_sums += errors.sum(axis=0)
+        self._misses += int((errors[:, STEP_6S] > MISS_THRESHOLD_M).sum())
+        self._count = total
+
+    @property
+    def count(self) -> int:
+        """Number of samples seen so far."""
+        return self._count
+
+    def per_step(self) -> np.ndarray:
+        """(FUTURE_STEPS,) mean error at each step so far, metres; NaN before any sample."""
+        if self._count == 0:
+            return np.full(FUTURE_STEPS, np.nan)
+        return self._step_sums / self._count
+
+    def compute(self) -> dict[str, float | int]:
+        """Metrics over every sample seen so far, keys as in `paper_metrics` (NaN if none)."""
+        if self._count == 0:
+            return {**{key: float("nan") for key in METRIC_KEYS[:-1]}, "count": 0}
+        mean_4s, m2_4s = self._moments[STEP_4S]
+        mean_6s, m2_6s = self._moments[STEP_6S]
+        return {
+            "fde_4s": mean_4s,
+            "fde_4s_std": float(np.sqrt(m2_4s / self._count)),
+            "fde_6s": mean_6s,
+            "fde_6s_std": float(np.sqrt(m2_6s / self._count)),
+            "ade_6s": float(self._step_sums.sum() / (self._count * FUTURE_STEPS)),
+            "miss_rate_2m_6s": self._misses / self._count,
+            "count": self._count,
+        }

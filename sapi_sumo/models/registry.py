@@ -1,0 +1,110 @@
+"""Model registry: build any model of the zoo by name, count and summarise its parameters.
+
+    model = create_model("sapi", raster_hw=(96, 48))
+    same = create_model(**model.config)  # config holds the name and every constructor argument
+
+Every model has `forward(raster, history) -> (B, future_steps, 2)`, a `requires_training`
+flag and a `config` dict; see `sapi.TrajectoryModel`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from functools import partial
+from typing import Any
+
+import torch
+from torch import nn
+
+from sapi_sumo.models.baselines import ConstantVelocity, HistoryLSTM, ResNet34
+from sapi_sumo.models.sapi import SAPI, TrajectoryModel
+
+_REGISTRY: dict[str, Callable[..., TrajectoryModel]] = {
+    "sapi": SAPI,
+    "sapi_no_lra": partial(SAPI, raster_channels=("traffic",)),
+    "sapi_no_traffic": partial(SAPI, raster_channels=("lra",)),
+    "resnet34": ResNet34,
+    "lstm": HistoryLSTM,
+    "constant_velocity": ConstantVelocity,
+}
+
+
+def model_names() -> list[str]:
+    """Names accepted by `create_model`, in registration order."""
+    return list(_REGISTRY)
+
+
+def create_model(
+    name: str,
+    *,
+    raster_hw: Sequence[int] = (96, 48),
+    history_steps: int = 12,
+    future_steps: int = 15,
+    **kwargs: Any,
+) -> TrajectoryModel:
+    """Build model `name`; extra kwargs go to its constructor (e.g. widths).
+
+    Raises ValueError listing the known names when `name` is not registered. The returned
+    model's `config` starts with `name`, so `create_model(**model.config)` rebuilds it
+    (lists, as JSON gives them back, are accepted where tuples are stored).
+    """
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown model {name!r}; known models: {', '.join(model_names())}")
+    model = _REGISTRY[name](
+        raster_hw=tuple(raster_hw),
+        history_steps=history_steps,
+        future_steps=future_steps,
+        **kwargs,
+    )
+    model.config = {"name": name, **model.config}
+    return model
+
+
+def count_parameters(model: nn.Module, trainable_only: bool = False) -> int:
+    """Number of parameter values (all, or only those with requires_grad)."""
+    return sum(p.numel() for p in model.parameters() if p.requires_grad or not trainable_only)
+
+
+def model_summary(name: str, raster_hw: Sequence[int] = (96, 48), **kwargs: Any) -> str:
+    """A printable table of every leaf layer: output shape (batch of 1) and parameter count."""
+    model = create_model(name, raster_hw=raster_hw, **kwargs).eval()
+    m, (h, w) = model.history_steps, model.raster_hw
+    shapes: dict[str, list[str]] = {}
+
+    def record(layer_name: str) -> Callable[..., None]:
+        def hook(_module: nn.Module, _inputs: Any, output: Any) -> None:
+            if isinstance(output, tuple):  # recurrent layers return (output, state)
+                output = output[0]
+            shapes.setdefault(layer_name, []).append(str(tuple(output.shape)))
+
+        return hook
+
+    leaves = [(n, mod) for n, mod in model.named_modules() if n and not list(mod.children())]
+    handles = [mod.register_forward_hook(record(n)) for n, mod in leaves]
+    try:
+        with torch.no_grad():
+            model(torch.zeros(1, m, 2, h, w, dtype=torch.uint8), torch.zeros(1, m, 2))
+    finally:
+        for handle in handles:
+            handle.remove()
+
+    rows = [("layer", "type", "output", "params")]
+    for layer_name, mod in leaves:
+        params = sum(p.numel() for p in mod.parameters(recurse=False))
+        seen = shapes.get(layer_name, [])
+        # a layer reused in several places (a shared ReLU) has no single output shape
+        output = seen[0] if len(seen) == 1 else (f"shared, {len(seen)} calls" if seen else "-")
+        rows.append((layer_name, type(mod).__name__, output, f"{params:,}"))
+    widths = [max(len(row[i]) for row in rows) for i in range(4)]
+    lines = [
+        "  ".join(
+            [row[0].ljust(widths[0]), row[1].ljust(widths[1]), row[2].ljust(widths[2])]
+            + [row[3].rjust(widths[3])]
+        )
+        for row in rows
+    ]
+    lines.insert(1, "-" * len(lines[0]))
+    total = count_parameters(model)
+    lines.append("-" * len(lines[0]))
+    lines.append(f"{name}  raster {h}x{w}  total parameters: {total:,}")
+    return "\n".join(lines)

@@ -1,0 +1,228 @@
+"""SAPI: the surroundings-aware trajectory predictor (Zhang, Xiao, Gan, Wang 2023).
+
+Also holds `TrajectoryModel`, the small base class every model of the zoo shares: it records
+the constructor arguments in `config`, says whether the model needs training, and checks the
+input shapes against the raster size the model was built for.
+
+Input contract (raw tensors, as the dataset yields them):
+    raster:  uint8 (B, m, 2, H, W); channel 0 = legally reachable areas (0/255),
+             channel 1 = surrounding traffic (0..255).
+    history: float32 (B, m, 2), metres in the target's frame at the last history step
+             (history[:, -1] == 0), x to the right, y forward.
+Output: (B, n, 2) future positions in the same frame, metres.
+
+Layer by layer (defaults, B = batch, m = 12, n = 15, H x W = 96 x 48):
+
+scene encoder
+    raster / 255, keep the chosen channels      (B, m, D, H, W)       D = 2 (1 in ablations)
+    Conv3d(m -> 32, kernel (D, 3, 3), pad 0/1)  (B, 32, 1, H, W)      time steps as channels,
+                                                                      raster channels as depth
+    AvgPool3d((1, 2, 2))                        (B, 32, 1, H/2, W/2)
+    squeeze depth                               (B, 32, H/2, W/2)
+    Conv2d(32 -> 16, 3, stride 2, pad 1)        (B, 16, H/4, W/4)
+    flatten, Linear(16*H/4*W/4 -> 1011), ReLU   (B, 1011)
+    Linear(1011 -> m*3), reshape                (B, m, 3)             = T1
+sequence encoder
+    S = history / 20 m                          (B, m, 2)
+    T2 = concat(T1, S)                          (B, m, 5)
+    LSTM(5 -> 128)                              (B, m, 128)
+    Conv1d(128 -> 128, 3, pad 1), ReLU          (B, 128, m)
+    MaxPool1d(3, stride 1, pad 1)               (B, 128, m)
+    Conv1d(128 -> 64, 3, pad 1), ReLU           (B, 64, m)            = T3
+refiner
+    T4 = (W1^T S + W2^T T3)^T                   (B, m, 64)
+    Reading: S and T3 are taken channel-first, as a Conv1d sees them: S in R^{2 x m},
+    T3 in R^{64 x m}; W1 in R^{2 x k}, W2 in R^{64 x k} (k = 64, no bias). W1^T S and W2^T T3
+    are both (k, m), so T4 is (m, k): per history step, the encoded features plus a learned
+    projection of the raw position. For the two terms to share the time axis the MaxPool keeps
+    the length (stride 1).
+decoder
+    GRU(64 -> 128), last hidden state           (B, 128)
+    Linear(128 -> 256), ReLU                    (B, 256)
+    Linear(256 -> 128), ReLU                    (B, 128)
+    Linear(128 -> n*2), reshape, * 20 m         (B, n, 2)
+
+Total at 96 x 48: 4,999,249 parameters (paper: 5,000,329; scene_hidden = 1011 is chosen to
+land there, everything else is a round width).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from torch import nn
+
+# Fixed scale between metres and the network's units: inputs are divided by it, outputs
+# multiplied. 20 m keeps 4.8 s of history and 6 s of future at urban speeds within about +-5.
+POSITION_SCALE_M = 20.0
+RASTER_CHANNELS = ("lra", "traffic")  # order of the raster's channel axis (axis 2)
+
+
+class TrajectoryModel(nn.Module):
+    """Base of every model: `forward(raster, history) -> (B, future_steps, 2)` in metres.
+
+    `config` holds the constructor arguments (the registry adds `name`), so that
+    `create_model(**model.config)` rebuilds the same architecture and a checkpoint can be
+    checked against a model name and raster size. A model fed a raster of another size than
+    `raster_hw` raises ValueError, even when its layers could cope: a model is tied to the
+    raster geometry (metres per pixel, field of view) it was built and trained for.
+    """
+
+    requires_training: bool = True
+
+    def __init__(
+        self,
+        *,
+        raster_hw: Sequence[int] = (96, 48),
+        history_steps: int = 12,
+        future_steps: int = 15,
+    ) -> None:
+        super().__init__()
+        if len(raster_hw) != 2 or any(int(v) < 1 for v in raster_hw):
+            raise ValueError(f"raster_hw must be two positive ints (H, W), got {raster_hw!r}")
+        if history_steps < 2:
+            raise ValueError(f"history_steps must be >= 2, got {history_steps}")
+        if future_steps < 1:
+            raise ValueError(f"future_steps must be >= 1, got {future_steps}")
+        self.raster_hw: tuple[int, int] = (int(raster_hw[0]), int(raster_hw[1]))
+        self.history_steps = int(history_steps)
+        self.future_steps = int(future_steps)
+        self.config: dict[str, Any] = {
+            "raster_hw": self.raster_hw,
+            "history_steps": self.history_steps,
+            "future_steps": self.future_steps,
+        }
+
+    def check_inputs(self, raster: torch.Tensor, history: torch.Tensor) -> None:
+        """Raise ValueError naming the tensor whose shape breaks the contract."""
+        m = self.history_steps
+        h, w = self.raster_hw
+        expected = (m, len(RASTER_CHANNELS), h, w)
+        if raster.dim() != 5 or tuple(raster.shape[1:]) != expected:
+            raise ValueError(
+                f"{type(self).__name__}: raster must be (B, {m}, 2, {h}, {w}), "
+                f"got {tuple(raster.shape)} (model built for raster_hw={self.raster_hw})"
+            )
+        if history.dim() != 3 or tuple(history.shape[1:]) != (m, 2):
+            raise ValueError(
+                f"{type(self).__name__}: history must be (B, {m}, 2), got {tuple(history.shape)}"
+            )
+        if raster.shape[0] != history.shape[0]:
+            raise ValueError(
+                f"{type(self).__name__}: batch sizes differ: raster {raster.shape[0]}, "
+                f"history {history.shape[0]}"
+            )
+
+
+def _channel_indices(raster_channels: Sequence[str]) -> list[int]:
+    names = list(raster_channels)
+    unknown = [c for c in names if c not in RASTER_CHANNELS]
+    if not names or unknown or len(set(names)) != len(names):
+        raise ValueError(
+            f"raster_channels must be distinct names from {RASTER_CHANNELS}, got {names!r}"
+        )
+    return [RASTER_CHANNELS.index(c) for c in names]
+
+
+class SAPI(TrajectoryModel):
+    """Scene encoder + sequence encoder + refiner + GRU decoder (see the module docstring)."""
+
+    def __init__(
+        self,
+        *,
+        raster_hw: Sequence[int] = (96, 48),
+        history_steps: int = 12,
+        future_steps: int = 15,
+        raster_channels: Sequence[str] = RASTER_CHANNELS,
+        conv3d_channels: int = 32,
+        conv2d_channels: int = 16,
+        scene_hidden: int = 1011,
+        lstm_hidden: int = 128,
+        conv1d_channels: int = 128,
+        sequence_channels: int = 64,
+        refiner_dim: int = 64,
+        gru_hidden: int = 128,
+        decoder_hidden: Sequence[int] = (256, 128),
+    ) -> None:
+        super().__init__(
+            raster_hw=raster_hw, history_steps=history_steps, future_steps=future_steps
+        )
+        self._channels = _channel_indices(raster_channels)
+        if len(decoder_hidden) != 2:
+            raise ValueError(f"decoder_hidden must hold two widths, got {decoder_hidden!r}")
+        h, w = self.raster_hw
+        if h < 4 or w < 4:
+            raise ValueError(f"SAPI needs a raster of at least 4 x 4 pixels, got {h} x {w}")
+        m, n, depth = self.history_steps, self.future_steps, len(self._channels)
+        self.config.update(
+            raster_channels=tuple(raster_channels),
+            conv3d_channels=conv3d_channels,
+            conv2d_channels=conv2d_channels,
+            scene_hidden=scene_hidden,
+            lstm_hidden=lstm_hidden,
+            conv1d_channels=conv1d_channels,
+            sequence_channels=sequence_channels,
+            refiner_dim=refiner_dim,
+            gru_hidden=gru_hidden,
+            decoder_hidden=tuple(decoder_hidden),
+        )
+
+        # scene encoder: the kernel depth equals the number of raster channels, so the depth
+        # axis collapses to 1 and is squeezed away.
+        self.conv3d = nn.Conv3d(m, conv3d_channels, kernel_size=(depth, 3, 3), padding=(0, 1, 1))
+        self.pool3d = nn.AvgPool3d(kernel_size=(1, 2, 2))
+        self.conv2d = nn.Conv2d(conv3d_channels, conv2d_channels, 3, stride=2, padding=1)
+        pooled_h, pooled_w = h // 2, w // 2
+        conv_h, conv_w = (pooled_h + 1) // 2, (pooled_w + 1) // 2  # stride 2, pad 1, kernel 3
+        self.scene_fc1 = nn.Linear(conv2d_channels * conv_h * conv_w, scene_hidden)
+        self.scene_fc2 = nn.Linear(scene_hidden, m * 3)
+
+        # sequence encoder
+        self.lstm = nn.LSTM(3 + 2, lstm_hidden, batch_first=True)
+        self.conv1d_a = nn.Conv1d(lstm_hidden, conv1d_channels, 3, padding=1)
+        self.pool1d = nn.MaxPool1d(3, stride=1, padding=1)
+        self.conv1d_b = nn.Conv1d(conv1d_channels, sequence_channels, 3, padding=1)
+
+        # refiner: W1 (2 x k) and W2 (d x k), applied per time step
+        self.refiner_w1 = nn.Linear(2, refiner_dim, bias=False)
+        self.refiner_w2 = nn.Linear(sequence_channels, refiner_dim, bias=False)
+
+        # decoder
+        self.gru = nn.GRU(refiner_dim, gru_hidden, batch_first=True)
+        self.decoder_fc1 = nn.Linear(gru_hidden, decoder_hidden[0])
+        self.decoder_fc2 = nn.Linear(decoder_hidden[0], decoder_hidden[1])
+        self.output = nn.Linear(decoder_hidden[1], n * 2)
+        self.relu = nn.ReLU()
+
+    def forward(self, raster: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
+        self.check_inputs(raster, history)
+        b, m, n = raster.shape[0], self.history_steps, self.future_steps
+
+        # scene encoder
+        x = raster[:, :, self._channels].float() / 255.0  # (B, m, D, H, W)
+        x = self.relu(self.conv3d(x))  # (B, C3, 1, H, W)
+        x = self.pool3d(x)  # (B, C3, 1, H/2, W/2)
+        x = x.squeeze(2)  # (B, C3, H/2, W/2)
+        x = self.relu(self.conv2d(x))  # (B, C2, H/4, W/4)
+        x = self.relu(self.scene_fc1(x.flatten(1)))  # (B, scene_hidden)
+        t1 = self.scene_fc2(x).view(b, m, 3)  # (B, m, 3)
+
+        # sequence encoder
+        s = history.float() / POSITION_SCALE_M  # (B, m, 2)
+        t2 = torch.cat([t1, s], dim=-1)  # (B, m, 5)
+        y, _ = self.lstm(t2)  # (B, m, lstm_hidden)
+        y = self.relu(self.conv1d_a(y.transpose(1, 2)))  # (B, conv1d_channels, m)
+        y = self.pool1d(y)  # (B, conv1d_channels, m)
+        t3 = self.relu(self.conv1d_b(y))  # (B, sequence_channels, m)
+
+        # refiner: T4 = (W1^T S + W2^T T3)^T, computed directly in (B, m, k) layout
+        t4 = self.refiner_w1(s) + self.refiner_w2(t3.transpose(1, 2))  # (B, m, k)
+
+        # decoder
+        _, h_n = self.gru(t4)  # (1, B, gru_hidden)
+        z = self.relu(self.decoder_fc1(h_n[-1]))  # (B, decoder_hidden[0])
+        z = self.relu(self.decoder_fc2(z))  # (B, decoder_hidden[1])
+        out = self.output(z).view(b, n, 2)  # (B, n, 2), network units
+        return out * POSITION_SCALE_M  # (B, n, 2), metres

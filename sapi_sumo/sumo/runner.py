@@ -1,0 +1,278 @@
+"""Run one SUMO simulation under libsumo and record every vehicle every 0.4 s.
+
+libsumo allows one simulation per process (a second `start()` silently replaces the first),
+so `run_many` spreads runs over worker processes, one fresh process per run.
+
+A run writes a folder atomically (a temporary sibling renamed when complete):
+  tracks.parquet   one row per (recorded step, vehicle): centre x/y (m), heading (rad),
+                   speed, acceleration, length, width, vClass, type, lane, lane position, edge
+  signals.parquet  one row per (recorded step, traffic light): its red/yellow/green state
+  events.parquet   one row per teleport or collision (checked every simulation step)
+  routes.rou.xml   the demand the run used
+  run.json         the resolved scenario, density, seed, SUMO options and counts
+The run's config and seed are also in the Parquet files' key-value metadata.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import shutil
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from sapi_sumo.config import Scenario, to_dict
+from sapi_sumo.sumo.binaries import binary, sumo_version
+from sapi_sumo.sumo.convert import sumo_pose_to_centre
+from sapi_sumo.sumo.demand import generic_flows, shipped_flows, write_routes
+from sapi_sumo.sumo.networks import resolve_network
+
+TRACK_SCHEMA = pa.schema(
+    [
+        ("time_s", pa.float64()),
+        ("vehicle_id", pa.string()),
+        ("x_m", pa.float64()),
+        ("y_m", pa.float64()),
+        ("heading_rad", pa.float64()),
+        ("speed_mps", pa.float32()),
+        ("accel_mps2", pa.float32()),
+        ("length_m", pa.float32()),
+        ("width_m", pa.float32()),
+        ("vclass", pa.string()),
+        ("vtype", pa.string()),
+        ("lane_id", pa.string()),
+        ("lane_index", pa.int16()),
+        ("lane_pos_m", pa.float32()),
+        ("edge_id", pa.string()),
+    ]
+)
+SIGNAL_SCHEMA = pa.schema([("time_s", pa.float64()), ("tls_id", pa.string()), ("state", pa.string())])
+EVENT_SCHEMA = pa.schema([("time_s", pa.float64()), ("vehicle_id", pa.string()), ("kind", pa.string())])
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One simulation run: a scenario at a density, the k-th run of that pair."""
+
+    scenario: Scenario
+    density: str  # level name or veh/h as text
+    run_index: int
+    out_dir: Path  # the run folder to create
+
+    @property
+    def density_label(self) -> str:
+        return self.scenario.density_factor(self.density)[0]
+
+    @property
+    def seed(self) -> int:
+        return self.scenario.run_seed(self.density_label, self.run_index)
+
+    @property
+    def run_id(self) -> str:
+        return f"{self.scenario.name}-{self.density_label}-r{self.run_index}"
+
+
+@dataclass(frozen=True)
+class RunResult:
+    run_id: str
+    out_dir: Path | None
+    wall_s: float
+    vehicle_steps: int
+    teleports: int
+    collisions: int
+    skipped: bool = False
+
+
+def sumo_options(spec: RunSpec, net_path: Path, routes_path: Path) -> list[str]:
+    s = spec.scenario
+    return [
+        "-n", str(net_path), "-r", str(routes_path),
+        "--step-length", f"{s.step_length_s:g}",
+        "--seed", str(spec.seed),
+        # lane changes take time instead of a one-step jump of a full lane width
+        "--lanechange.duration", f"{s.lanechange_duration_s:g}",
+        "--time-to-teleport", f"{s.time_to_teleport_s:g}",
+        "--collision.action", "warn",
+        "--collision.check-junctions", "true",
+        "--no-step-log", "true",
+        "--no-warnings", "true",
+        "--duration-log.disable", "true",
+    ]
+
+
+def prepare_demand(spec: RunSpec, net_path: Path, routes_path: Path) -> None:
+    s = spec.scenario
+    _label, factor = s.density_factor(spec.density)
+    end_s = s.warmup_s + s.duration_s
+    if s.approaches:
+        flows = shipped_flows(s, net_path, factor)
+    else:
+        flows = generic_flows(net_path, s.mean_approach_vph() * factor, spec.seed)
+    write_routes(routes_path, s, flows, end_s)
+
+
+def run_simulation(spec: RunSpec, *, record: bool = True, overwrite: bool = False) -> RunResult:
+    """Simulate one run and (if `record`) write its folder. Finished runs are skipped."""
+    if record and (spec.out_dir / "run.json").is_file() and not overwrite:
+        return RunResult(spec.run_id, spec.out_dir, 0.0, 0, 0, 0, skipped=True)
+    net_path = resolve_network(spec.scenario.network)
+    tmp = spec.out_dir.with_name(f".{spec.out_dir.name}.tmp-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    try:
+        routes = tmp / "routes.rou.xml"
+        prepare_demand(spec, net_path, routes)
+        options = sumo_options(spec, net_path, routes)
+        t0 = time.perf_counter()
+        rec = _simulate(spec.scenario, options, record)
+        wall_s = time.perf_counter() - t0
+        result = RunResult(spec.run_id, spec.out_dir if record else None, wall_s,
+                           rec.vehicle_steps, len(rec.teleports), len(rec.collisions))
+        if not record:
+            return result
+        meta = {
+            "run_id": spec.run_id,
+            "scenario": to_dict(spec.scenario),
+            "density": spec.density_label,
+            "density_factor": spec.scenario.density_factor(spec.density)[1],
+            "run_index": spec.run_index,
+            "seed": spec.seed,
+            "network_file": str(net_path),
+            "sumo_version": sumo_version(),
+            "sumo_options": [o if not o.startswith("/") else os.path.basename(o) for o in options],
+            "vehicle_steps": rec.vehicle_steps,
+            "teleports": len(rec.teleports),
+            "collisions": len(rec.collisions),
+        }
+        kv = {b"sapi_sumo.run": json.dumps(meta, sort_keys=True).encode()}
+        _write(tmp / "tracks.parquet", rec.tracks_table(), kv)
+        _write(tmp / "signals.parquet", rec.signals_table(), kv)
+        _write(tmp / "events.parquet", rec.events_table(), kv)
+        (tmp / "run.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+        if spec.out_dir.exists():
+            shutil.rmtree(spec.out_dir)
+        os.replace(tmp, spec.out_dir)
+        return result
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _write(path: Path, table: pa.Table, kv: dict[bytes, bytes]) -> None:
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), **kv})
+    pq.write_table(table, path, compression="zstd", row_group_size=256_000)
+
+
+class _Recording:
+    """Column buffers of one run."""
+
+    def __init__(self) -> None:
+        self.cols: dict[str, list] = {name: [] for name in TRACK_SCHEMA.names}
+        self.signals: list[tuple[float, str, str]] = []
+        self.teleports: list[tuple[float, str]] = []
+        self.collisions: list[tuple[float, str]] = []
+        self.vehicle_steps = 0
+
+    def tracks_table(self) -> pa.Table:
+        c = self.cols
+        x, y, heading = sumo_pose_to_centre(
+            np.asarray(c["x_m"]), np.asarray(c["y_m"]), np.asarray(c["heading_rad"]),
+            np.asarray(c["length_m"]),
+        )
+        arrays = dict(c, x_m=x, y_m=y, heading_rad=heading)
+        return pa.table({name: pa.array(arrays[name], type=TRACK_SCHEMA.field(name).type)
+                         for name in TRACK_SCHEMA.names}, schema=TRACK_SCHEMA)
+
+    def signals_table(self) -> pa.Table:
+        t, i, s = zip(*self.signals, strict=True) if self.signals else ((), (), ())
+        return pa.table({"time_s": list(t), "tls_id": list(i), "state": list(s)}, schema=SIGNAL_SCHEMA)
+
+    def events_table(self) -> pa.Table:
+        rows = [(t, v, "teleport") for t, v in self.teleports]
+        rows += [(t, v, "collision") for t, v in self.collisions]
+        rows.sort()
+        t, v, k = zip(*rows, strict=True) if rows else ((), (), ())
+        return pa.table({"time_s": list(t), "vehicle_id": list(v), "kind": list(k)}, schema=EVENT_SCHEMA)
+
+
+def _simulate(scenario: Scenario, options: list[str], record: bool) -> _Recording:
+    import libsumo
+
+    rec = _Recording()
+    veh, sim = libsumo.vehicle, libsumo.simulation
+    libsumo.start([binary("sumo"), *options])
+    try:
+        every = scenario.record_every_steps
+        total_steps = round((scenario.warmup_s + scenario.duration_s) / scenario.step_length_s)
+        first_recorded = round(scenario.warmup_s / scenario.step_length_s)
+        tls_ids = list(libsumo.trafficlight.getIDList())
+        static: dict[str, tuple] = {}  # per vehicle: length, width, vClass, type
+        c = rec.cols
+        for step in range(1, total_steps + 1):
+            sim.step()
+            if not record:
+                continue
+            now = round(step * scenario.step_length_s, 6)
+            # Checked every step: teleports and collisions taint the vehicles they touch.
+            for vid in sim.getStartingTeleportIDList():
+                rec.teleports.append((now, vid))
+            for vid in sim.getCollidingVehiclesIDList():
+                rec.collisions.append((now, vid))
+            if step < first_recorded or step % every:
+                continue
+            ids = veh.getIDList()
+            rec.vehicle_steps += len(ids)
+            for vid in ids:
+                info = static.get(vid)
+                if info is None:
+                    info = static[vid] = (veh.getLength(vid), veh.getWidth(vid),
+                                          veh.getVehicleClass(vid), veh.getTypeID(vid))
+                x, y = veh.getPosition(vid)
+                c["time_s"].append(now)
+                c["vehicle_id"].append(vid)
+                c["x_m"].append(x)
+                c["y_m"].append(y)
+                c["heading_rad"].append(veh.getAngle(vid))  # navigational deg; converted later
+                c["speed_mps"].append(veh.getSpeed(vid))
+                c["accel_mps2"].append(veh.getAcceleration(vid))
+                c["length_m"].append(info[0])
+                c["width_m"].append(info[1])
+                c["vclass"].append(info[2])
+                c["vtype"].append(info[3])
+                c["lane_id"].append(veh.getLaneID(vid))
+                c["lane_index"].append(veh.getLaneIndex(vid))
+                c["lane_pos_m"].append(veh.getLanePosition(vid))
+                c["edge_id"].append(veh.getRoadID(vid))
+            for tls in tls_ids:
+                rec.signals.append((now, tls, libsumo.trafficlight.getRedYellowGreenState(tls)))
+    finally:
+        libsumo.close()
+    return rec
+
+
+def _run_in_worker(spec: RunSpec, overwrite: bool) -> RunResult:
+    return run_simulation(spec, overwrite=overwrite)
+
+
+def run_many(specs: Iterable[RunSpec], workers: int | None = None, *, overwrite: bool = False,
+             on_done: Callable[[RunResult], None] | None = None) -> list[RunResult]:
+    """Run simulations in parallel, one fresh process per run (libsumo: one per process)."""
+    specs = list(specs)
+    workers = max(1, min(workers or os.cpu_count() or 1, len(specs) or 1))
+    results = []
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx, max_tasks_per_child=1) as pool:
+        futures = [pool.submit(_run_in_worker, spec, overwrite) for spec in specs]
+        for future in as_completed(futures):
+            result = future.result()
+            results.append(result)
+            if on_done:
+                on_done(result)
+    return sorted(results, key=lambda r: r.run_id)

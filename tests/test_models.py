@@ -1,0 +1,130 @@
+"""Model zoo: every registered model runs forward and backward; SAPI's size; the contract."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from sapi_sumo.models.registry import count_parameters, create_model, model_names, model_summary
+
+M, N = 12, 15
+SMALL_HW = (32, 16)
+DEFAULT_HW = (96, 48)
+
+
+def _inputs(batch: int, hw: tuple[int, int], seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    gen = torch.Generator().manual_seed(seed)
+    raster = torch.randint(0, 256, (batch, M, 2, *hw), dtype=torch.uint8, generator=gen)
+    history = torch.cumsum(torch.randn(batch, M, 2, generator=gen), dim=1)  # (B, M, 2)
+    history = history - history[:, -1:]  # frame of the last step: history[:, -1] == 0
+    return raster, history
+
+
+CASES = [(name, SMALL_HW) for name in model_names()] + [("sapi", DEFAULT_HW)]
+
+
+@pytest.mark.parametrize(("name", "hw"), CASES, ids=[f"{n}-{h}x{w}" for n, (h, w) in CASES])
+def test_forward_backward(name: str, hw: tuple[int, int]) -> None:
+    torch.manual_seed(0)
+    model = create_model(name, raster_hw=hw)
+    raster, history = _inputs(2, hw)
+    out = model(raster, history)
+    assert out.shape == (2, N, 2)
+    assert out.dtype == torch.float32
+    assert torch.isfinite(out).all()
+    if not model.requires_training:
+        assert count_parameters(model) == 0
+        return
+    out.pow(2).mean().backward()
+    grads = [p.grad for p in model.parameters()]
+    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+    assert any(g.abs().sum() > 0 for g in grads)
+
+
+def test_sapi_parameter_count_matches_paper() -> None:
+    paper = 5_000_329
+    count = count_parameters(create_model("sapi", raster_hw=DEFAULT_HW))
+    assert abs(count - paper) <= 0.02 * paper, count
+
+
+@pytest.mark.parametrize(("ablation", "removed"), [("sapi_no_lra", 0), ("sapi_no_traffic", 1)])
+def test_ablation_ignores_its_removed_channel(ablation: str, removed: int) -> None:
+    torch.manual_seed(0)
+    model = create_model(ablation, raster_hw=SMALL_HW).eval()
+    raster, history = _inputs(2, SMALL_HW)
+    changed = raster.clone()
+    changed[:, :, removed] = 255 - changed[:, :, removed]
+    kept = changed.clone()
+    kept[:, :, 1 - removed] = 255 - kept[:, :, 1 - removed]
+    with torch.no_grad():
+        base = model(raster, history)
+        assert torch.equal(base, model(changed, history))
+        assert not torch.allclose(base, model(kept, history))
+
+
+def test_unknown_name_lists_known_names() -> None:
+    with pytest.raises(ValueError, match="unknown model 'sapi2'") as info:
+        create_model("sapi2")
+    for name in model_names():
+        assert name in str(info.value)
+
+
+def test_constant_velocity_continues_a_straight_line() -> None:
+    model = create_model("constant_velocity", raster_hw=SMALL_HW)
+    step = torch.tensor([0.3, 4.0])  # metres per 0.4 s step
+    history = (torch.arange(-M + 1, 1, dtype=torch.float32)[:, None] * step)[None]  # (1, M, 2)
+    raster = torch.zeros(1, M, 2, *SMALL_HW, dtype=torch.uint8)
+    expected = (torch.arange(1, N + 1, dtype=torch.float32)[:, None] * step)[None]  # (1, N, 2)
+    torch.testing.assert_close(model(raster, history), expected)
+
+
+def test_constant_velocity_averages_the_last_steps() -> None:
+    model = create_model("constant_velocity", raster_hw=SMALL_HW, velocity_steps=2)
+    history = torch.zeros(1, M, 2)
+    history[0, -3] = torch.tensor([0.0, -6.0])  # 6 m over the last two steps: 3 m per step
+    raster = torch.zeros(1, M, 2, *SMALL_HW, dtype=torch.uint8)
+    torch.testing.assert_close(model(raster, history)[0, -1], torch.tensor([0.0, 3.0 * N]))
+
+
+@pytest.mark.parametrize("name", model_names())
+def test_raster_of_another_size_is_rejected(name: str) -> None:
+    model = create_model(name, raster_hw=SMALL_HW)
+    raster, history = _inputs(1, (48, 24))
+    with pytest.raises(ValueError, match=r"raster must be \(B, 12, 2, 32, 16\)"):
+        model(raster, history)
+
+
+def test_history_of_wrong_length_is_rejected() -> None:
+    model = create_model("lstm", raster_hw=SMALL_HW)
+    raster, history = _inputs(1, SMALL_HW)
+    with pytest.raises(ValueError, match="history must be"):
+        model(raster, history[:, 1:])
+
+
+def test_config_round_trips_through_json() -> None:
+    model = create_model("sapi_no_lra", raster_hw=SMALL_HW, gru_hidden=32)
+    config = json.loads(json.dumps(model.config))
+    assert config["name"] == "sapi_no_lra"
+    assert config["raster_hw"] == list(SMALL_HW)
+    rebuilt = create_model(**config)
+    rebuilt.load_state_dict(model.state_dict())  # same architecture, strict load
+    assert rebuilt.config == model.config
+
+
+def test_requires_training_flags() -> None:
+    flags = {
+        name: create_model(name, raster_hw=SMALL_HW).requires_training for name in model_names()
+    }
+    assert flags.pop("constant_velocity") is False
+    assert all(flags.values())
+
+
+def test_model_summary_lists_layers_and_total() -> None:
+    text = model_summary("sapi", DEFAULT_HW)
+    total = count_parameters(create_model("sapi", raster_hw=DEFAULT_HW))
+    assert f"total parameters: {total:,}" in text
+    for layer in ("conv3d", "pool3d", "conv2d", "lstm", "conv1d_a", "refiner_w1", "gru", "output"):
+        assert layer in text
+    assert "(1, 16, 24, 12)" in text  # conv2d output shape at 96 x 48
