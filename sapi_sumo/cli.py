@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -55,6 +56,39 @@ def _simulate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true", help="re-run finished runs")
 
 
+@command("dataset", "build a dataset folder: simulations -> windows -> rasters -> Parquet shards",
+         "sapi_sumo.commands.dataset:main")
+def _dataset(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", default="default", help="tiny | default | paper | a TOML path")
+    p.add_argument("--data", type=Path, default=None, help="dataset folder [data/<profile>]")
+    p.add_argument("--density", action="append", default=None,
+                   help="density level or mean veh/h per approach (repeatable); "
+                        "default: the profile's levels")
+    p.add_argument("--net", default=None, help="any SUMO .net.xml instead of the shipped scenarios")
+    p.add_argument("--workers", type=int, default=None, help="worker processes [all cores]")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a dataset folder made with another config")
+    p.epilog = "Any profile key can be overridden: --dataset.stride_steps=2"
+
+
+@command("dataset-stats", "print a dataset's counts and write a PNG grid of example samples",
+         "sapi_sumo.commands.dataset:stats")
+def _dataset_stats(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", type=Path, required=True, help="dataset folder")
+    p.add_argument("--out", type=Path, default=None, help="PNG path [DATA/examples.png]")
+    p.add_argument("--samples", type=int, default=4, help="example samples in the grid")
+
+
+@command("render-frame", "write a PNG of one vehicle's scene, LRA, traffic and stacked input",
+         "sapi_sumo.commands.dataset:render_frame")
+def _render_frame(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--tracks", type=Path, required=True, help="a run folder with tracks.parquet")
+    p.add_argument("--vehicle", action="append", default=None,
+                   help="target vehicle id (repeatable; default: one turning vehicle)")
+    p.add_argument("--time-s", type=float, default=None, help="time (default: mid-track)")
+    p.add_argument("--out", type=Path, default=Path("frames"), help="output folder [frames]")
+
+
 @command("bench", "print measured speed and size figures of every stage", "sapi_sumo.bench:main")
 def _bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--only", action="append", default=None, help="run only this benchmark")
@@ -71,7 +105,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # `--section.key=value` overrides of profile keys, passed through to the command
+    overrides = [a for a in argv if re.match(r"^--[a-z_]+\.[a-z_.]+=", a)]
+    args = build_parser().parse_args([a for a in argv if a not in overrides])
+    args.overrides = [a[2:] for a in overrides]
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(message)s", datefmt="%H:%M:%S")
     module_name, func_name = COMMANDS[args.command][2].split(":")
@@ -80,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     func = getattr(importlib.import_module(module_name), func_name)
     try:
         return int(func(args) or 0)
-    except (ConfigError, FileNotFoundError) as exc:
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
         print(f"sapi-sumo {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
