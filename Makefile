@@ -23,7 +23,7 @@ density_args  = $(foreach d,$(subst $(comma), ,$(DENSITY)),--density $(d))
 scenario_args = $(if $(NET),--net $(NET),$(foreach s,$(subst $(comma), ,$(SCENARIO)),--scenario $(s)))
 worker_args   = $(if $(WORKERS),--workers $(WORKERS))
 
-.PHONY: setup networks simulate demo test lint bench clean
+.PHONY: setup networks simulate dataset dataset-stats train train-all eval demo test lint bench clean
 
 setup: $(VENV)/.installed
 
@@ -40,10 +40,27 @@ networks: setup
 simulate: setup
 	$(PY) -m sapi_sumo simulate $(scenario_args) $(density_args) $(worker_args)
 
-# The whole chain at a small size (grows with the pipeline: networks and simulation so far).
+dataset: setup
+	$(PY) -m sapi_sumo dataset --profile $(PROFILE) --data $(DATA) $(density_args) $(if $(NET),--net $(NET)) $(worker_args)
+
+dataset-stats: setup
+	$(PY) -m sapi_sumo dataset-stats --data $(DATA)
+
+train: setup
+	$(PY) -m sapi_sumo train --model $(MODEL) --profile $(PROFILE) --data $(DATA) --run $(RUN)
+
+train-all: setup
+	$(PY) -m sapi_sumo train-all --profile $(PROFILE) --data $(DATA)
+
+eval: setup
+	$(PY) -m sapi_sumo eval --data $(DATA) --runs '$(RUNS)' $(if $(REPORT),--report $(REPORT))
+
+# The whole chain at a small size: networks, dataset, SAPI + constant velocity, report.
 demo: setup
 	$(PY) -m sapi_sumo networks --png
-	$(PY) -m sapi_sumo simulate --scenario four_leg_signalised --scenario t_priority --density medium --runs 1 --duration-s 120 --out tracks/demo
+	$(PY) -m sapi_sumo dataset --profile demo --data data/demo
+	$(PY) -m sapi_sumo train-all sapi constant_velocity --profile demo --data data/demo --runs-root runs/demo
+	$(PY) -m sapi_sumo eval --data data/demo --runs 'runs/demo/*' --report reports/demo
 
 test: setup
 	$(PY) -m ruff check sapi_sumo tests

@@ -51,6 +51,82 @@ def bench_simulate(work: Path) -> dict[str, str]:
     }
 
 
+@bench("raster")
+def bench_raster(work: Path) -> dict[str, str]:
+    """LRA + both channels for every (vehicle, step) of a recorded run of four_leg_signalised
+    at high density, on one core (OpenCV and numpy single-threaded), cold LRA cache."""
+    import cv2
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    from sapi_sumo.scene.raster import RasterConfig, Rasteriser
+    from sapi_sumo.sumo.netreader import read_lane_graph
+    from sapi_sumo.sumo.networks import build_network
+
+    s = replace(load_scenario("four_leg_signalised"), warmup_s=120.0, duration_s=120.0)
+    run_simulation(RunSpec(s, "high", 0, work / "run"))
+    cols = pq.read_table(work / "run" / "tracks.parquet").to_pydict()
+    arrays = {k: np.asarray(v) for k, v in cols.items()}
+    cv2.setNumThreads(1)
+    rasteriser = Rasteriser(read_lane_graph(build_network("four_leg_signalised")), RasterConfig())
+    time_s = arrays["time_s"]
+    steps = np.split(np.arange(len(time_s)), np.flatnonzero(np.diff(time_s)) + 1)
+    frames = 0
+    t0 = time.process_time()
+    for rows in steps:
+        out = rasteriser.render(
+            np.arange(len(rows)), arrays["x_m"][rows], arrays["y_m"][rows],
+            arrays["heading_rad"][rows], arrays["speed_mps"][rows], arrays["length_m"][rows],
+            arrays["width_m"][rows], list(arrays["lane_id"][rows]), arrays["lane_pos_m"][rows],
+            list(arrays["vclass"][rows]))
+        frames += len(out)
+    cpu_s = time.process_time() - t0
+    return {
+        "frames (every vehicle, every step)": f"{frames}",
+        "vehicles per step": f"{frames / len(steps):.0f}",
+        "frames/s per core, 96x48 (goal >= 5,000)": f"{frames / cpu_s:,.0f}",
+    }
+
+
+@bench("dataset")
+def bench_dataset(work: Path) -> dict[str, str]:
+    """End-to-end generation (default profile, 2 workers), bytes per sample on disk, and the
+    reader's throughput on one core; the paper-size time is extrapolated from the rate."""
+    import resource
+
+    import torch
+
+    from sapi_sumo.config import load_profile
+    from sapi_sumo.data.builder import build_dataset, dataset_config
+    from sapi_sumo.data.reader import make_loader, open_dataset
+
+    config = dataset_config(load_profile("default"))
+    t0 = time.perf_counter()
+    manifest = build_dataset(config, work / "data", workers=2, profile="default")
+    wall_s = time.perf_counter() - t0
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu_s = usage.ru_utime + usage.ru_stime
+    n = manifest["counts"]["total"]
+    shard_bytes = sum(s["bytes"] for s in manifest["shards"])
+
+    torch.set_num_threads(1)
+    info = open_dataset(work / "data")
+    loader = make_loader(info, "train", 256, shuffle=True, seed=0, workers=0)
+    t1 = time.perf_counter()
+    seen = sum(len(batch["history"]) for batch in loader)
+    read_s = time.perf_counter() - t1
+    paper_n = 77_876 + 25_962 + 25_962
+    return {
+        "samples (default profile)": f"{n}",
+        "generation wall time, 2 workers (s)": f"{wall_s:.1f}",
+        "generation rate (samples/s)": f"{n / wall_s:,.0f}",
+        "CPU time per sample (ms)": f"{1000 * cpu_s / n:.2f}",
+        "paper size 129,800 at this rate (s, goal <= 300)": f"{paper_n / (n / wall_s):.0f}",
+        "bytes per sample on disk (goal <= 16,384)": f"{shard_bytes / n:,.0f}",
+        "reader, shuffled, 1 core (samples/s, goal >= 3,000)": f"{seen / read_s:,.0f}",
+    }
+
+
 def main(args: argparse.Namespace) -> int:
     names = args.only or list(BENCHES)
     unknown = [n for n in names if n not in BENCHES]

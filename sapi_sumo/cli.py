@@ -89,6 +89,50 @@ def _render_frame(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("frames"), help="output folder [frames]")
 
 
+def _train_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", default="default", help="tiny | default | paper | a TOML path")
+    p.add_argument("--data", type=Path, default=None, help="dataset folder [data/<profile>]")
+    p.add_argument("--device", default=None, help="auto (CUDA when present) | cpu | cuda[:n]")
+    p.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
+    p.add_argument("--resume", action="store_true", help="continue a killed run where it stopped")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
+    p.epilog = "Any profile key can be overridden: --train.lr=0.001 --model.scene_hidden=512"
+
+
+@command("train", "train one model on a dataset folder; writes a run folder",
+         "sapi_sumo.commands.train:main")
+def _train(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", default="sapi", help="a registered model name [sapi]")
+    p.add_argument("--run", type=Path, default=None, help="run folder [runs/<model>-<profile>]")
+    _train_common(p)
+
+
+@command("train-all", "train every registered model (or the named ones)",
+         "sapi_sumo.commands.train:train_all")
+def _train_all(p: argparse.ArgumentParser) -> None:
+    p.add_argument("models", nargs="*", help="model names (default: all registered)")
+    p.add_argument("--runs-root", type=Path, default=Path("runs"), help="parent of run folders")
+    _train_common(p)
+
+
+@command("model-summary", "print a model's layers and parameter count",
+         "sapi_sumo.commands.train:summary")
+def _model_summary(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", default="sapi", help="a registered model name [sapi]")
+    p.add_argument("--height-px", type=int, default=96)
+    p.add_argument("--width-px", type=int, default=48)
+
+
+@command("eval", "evaluate trained runs on a dataset's test split; writes a report folder",
+         "sapi_sumo.commands.evaluate:main")
+def _eval(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", type=Path, required=True, help="dataset folder")
+    p.add_argument("--runs", nargs="+", default=["runs/*"], help="run folders or globs [runs/*]")
+    p.add_argument("--report", type=Path, default=None, help="report folder [reports/<dataset>]")
+    p.add_argument("--split", default="test", help="split to evaluate [test]")
+    p.add_argument("--device", default="auto", help="auto | cpu | cuda[:n]")
+
+
 @command("bench", "print measured speed and size figures of every stage", "sapi_sumo.bench:main")
 def _bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--only", action="append", default=None, help="run only this benchmark")

@@ -1,0 +1,422 @@
+"""Scenario renders for the evaluation report: one bird's-eye image per example sample.
+
+    examples = pick_examples(meta, future_xy_m=gt)          # {"straight": 17, "turning": 3, ...}
+    scene = load_scene(data_dir, run_id, time_s)            # lanes + vehicles, or None
+    image = render_scenario(origin_xy_m=..., heading_rad=..., history_xy_m=..., ...)
+
+A render is drawn in the sample frame (the target's ego frame at the last history step:
++x right, +y forward), target at the bottom-middle heading up, `ViewConfig.ahead_m` ahead.
+Background: the network's lanes (white = the target's direction, grey = the others) and
+the other vehicles at that time as boxes of their real size coloured by speed, read from the
+dataset's `tracks/<run_id>/` folder. Without it (a dataset copied without tracks) the
+background is the sample's own last-step rasters: LRA light grey, traffic red.
+On top: the target (yellow), its faded history, the true future (green), the model's
+prediction (magenta) and the constant-velocity prediction (orange, dashed).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pyarrow.parquet as pq
+
+from sapi_sumo.data.reader import DatasetInfo
+from sapi_sumo.scene.frames import world_to_ego
+from sapi_sumo.scene.raster import box_corners
+from sapi_sumo.sumo.netreader import read_lane_graph
+
+log = logging.getLogger(__name__)
+
+EXAMPLE_KINDS = ("straight", "turning", "lane_change", "stopping")
+MOVING_MPS = 3.0
+"""A target faster than this at the last history step counts as moving."""
+
+TRACK_COLUMNS = ("vehicle_id", "x_m", "y_m", "heading_rad", "speed_mps", "length_m", "width_m")
+DEFAULT_SIZE_M = (4.6, 1.8)  # length, width of a target missing from the tracks
+_SHIFT = 4  # cv2 fixed-point bits
+_FIX = float(1 << _SHIFT)
+
+# BGR colours
+BACKGROUND = (52, 52, 52)
+LANE_SAME = (228, 228, 228)
+LANE_OTHER = (125, 125, 125)
+TARGET = (0, 215, 255)
+FUTURE = (40, 170, 40)
+PREDICTION = (200, 0, 200)
+CONSTANT_VELOCITY = (0, 120, 255)
+OUTLINE = (20, 20, 20)
+HEADER_BG = (30, 30, 30)
+HEADER_TEXT = (240, 240, 240)
+_SPEED_STOPS = ((40, 40, 220), (150, 160, 40), (200, 70, 0))  # red (stopped) -> teal -> blue
+
+
+@dataclass(frozen=True)
+class ViewConfig:
+    """Geometry of a render: metres per pixel and the ego-frame window shown."""
+
+    metres_per_px: float = 0.2
+    ahead_m: float = 100.0
+    behind_m: float = 20.0
+    half_width_m: float = 48.0
+    header_px: int = 52
+    max_speed_mps: float = 15.0  # top of the speed colour ramp
+
+    @property
+    def canvas_hw(self) -> tuple[int, int]:
+        """(height, width) of the drawing area below the header, pixels."""
+        height = round((self.ahead_m + self.behind_m) / self.metres_per_px)
+        return height, round(2 * self.half_width_m / self.metres_per_px)
+
+    @property
+    def image_hw(self) -> tuple[int, int]:
+        """(height, width) of the whole render, pixels."""
+        height, width = self.canvas_hw
+        return height + self.header_px, width
+
+    def to_px(self, points_ego_m: np.ndarray) -> np.ndarray:
+        """Ego points (..., 2) metres -> continuous canvas pixels (u right, v down)."""
+        pts = np.asarray(points_ego_m, dtype=np.float64)
+        u = self.half_width_m / self.metres_per_px + pts[..., 0] / self.metres_per_px
+        v = (self.ahead_m - pts[..., 1]) / self.metres_per_px
+        return np.stack([u, v], axis=-1)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """What surrounds a target at one time, in world metres.
+
+    lanes: (shape (P, 2) centre line in driving direction, width_m) per lane.
+    vehicles: column -> (N,) array for TRACK_COLUMNS (vehicle_id as str), centre positions.
+    """
+
+    lanes: tuple[tuple[np.ndarray, float], ...]
+    vehicles: dict[str, np.ndarray]
+
+
+# --------------------------------------------------------------------------------------------
+# Choosing examples
+
+
+def _median_pick(candidates: np.ndarray, score: np.ndarray) -> int:
+    """The candidate whose score is the median among the candidates (ties: first)."""
+    order = candidates[np.argsort(score[candidates], kind="stable")]
+    return int(order[(len(order) - 1) // 2])
+
+
+def pick_examples(
+    meta: Mapping[str, np.ndarray], future_xy_m: np.ndarray | None = None
+) -> dict[str, int]:
+    """One sample index per example kind, chosen by the simulator's labels.
+
+    Kinds (a kind without a candidate is left out):
+        straight: movement "straight", no stop and no lane change ahead, moving.
+        turning: movement "left" or "right", moving; with `future_xy_m` the sample whose
+            true end point lies furthest sideways (the clearest turn), else the median speed.
+        lane_change: lane_change_future, moving when any such sample moves.
+        stopping: stops_future and moving (stopping for traffic, a sign or a light).
+    Among candidates, the sample of median speed is taken (deterministic).
+
+    Args:
+        meta: columns of the split (N,): movement, speed_mps, lane_change_future,
+            stops_future.
+        future_xy_m: (N, 15, 2) true futures in the sample frame, or None.
+    """
+    movement = np.asarray(meta["movement"]).astype(str)
+    speed = np.asarray(meta["speed_mps"], dtype=np.float64)
+    lane_change = np.asarray(meta["lane_change_future"], dtype=bool)
+    stops = np.asarray(meta["stops_future"], dtype=bool)
+    moving = speed > MOVING_MPS
+    masks = {
+        "straight": (movement == "straight") & ~stops & ~lane_change & moving,
+        "turning": np.isin(movement, ("left", "right")) & moving,
+        "lane_change": lane_change & moving if (lane_change & moving).any() else lane_change,
+        "stopping": stops & moving,
+    }
+    picked: dict[str, int] = {}
+    for kind in EXAMPLE_KINDS:
+        candidates = np.flatnonzero(masks[kind])
+        if not len(candidates):
+            continue
+        if kind == "turning" and future_xy_m is not None:
+            sideways = np.abs(np.asarray(future_xy_m)[candidates, -1, 0])
+            picked[kind] = int(candidates[int(np.argmax(sideways))])
+        else:
+            picked[kind] = _median_pick(candidates, speed)
+    return picked
+
+
+# --------------------------------------------------------------------------------------------
+# Reading what a render needs
+
+
+def load_scene(data_dir: str | Path, run_id: str, time_s: float) -> Scene | None:
+    """Lanes of the run's network and every vehicle at `time_s`, or None if unavailable.
+
+    Reads DATA/tracks/<run_id>/run.json ("network_file") and tracks.parquet. A missing
+    folder, network or time gives None (and a warning), so the caller draws rasters instead.
+    """
+    folder = Path(data_dir) / "tracks" / run_id
+    tracks, run_json = folder / "tracks.parquet", folder / "run.json"
+    if not tracks.is_file() or not run_json.is_file():
+        log.warning("%s: no tracks; renders fall back to the sample's rasters", folder)
+        return None
+    network = Path(json.loads(run_json.read_text()).get("network_file", ""))
+    try:
+        graph = read_lane_graph(network)
+    except ValueError as exc:
+        log.warning("%s: %s; renders fall back to the sample's rasters", run_json, exc)
+        return None
+    table = pq.read_table(
+        tracks,
+        columns=list(TRACK_COLUMNS),
+        filters=[("time_s", ">=", time_s - 0.05), ("time_s", "<=", time_s + 0.05)],
+    )
+    if table.num_rows == 0:
+        log.warning("%s: no vehicle at t = %.1f s; renders fall back to rasters", tracks, time_s)
+        return None
+    vehicles = {c: table.column(c).to_numpy() for c in TRACK_COLUMNS if c != "vehicle_id"}
+    vehicles["vehicle_id"] = np.asarray(table.column("vehicle_id").to_pylist(), dtype=str)
+    lanes = tuple((lane.shape_xy_m, lane.width_m) for lane in graph.lanes.values())
+    return Scene(lanes=lanes, vehicles=vehicles)
+
+
+def read_sample_raster(dataset: DatasetInfo, split: str, index: int) -> np.ndarray:
+    """The (12, 2, H, W) uint8 raster of sample `index` of `split` (reads one shard)."""
+    offset = 0
+    for shard in dataset.split_shards(split):
+        if index < offset + shard.rows:
+            column = pq.read_table(shard.path, columns=["raster"]).column("raster")
+            raw = column[index - offset].as_py()
+            return np.frombuffer(raw, dtype=np.uint8).reshape(dataset.raster_shape).copy()
+        offset += shard.rows
+    raise IndexError(f"sample {index} out of range for split {split!r} ({offset} samples)")
+
+
+def constant_velocity_xy(history_xy_m: np.ndarray, future_steps: int = 15) -> np.ndarray:
+    """Constant-velocity futures (N, future_steps, 2) from histories (N, m, 2), last-step v."""
+    history = np.asarray(history_xy_m, dtype=np.float64)
+    velocity = history[:, -1] - history[:, -2]  # (N, 2) metres per step
+    steps = np.arange(1, future_steps + 1, dtype=np.float64)[None, :, None]
+    return history[:, -1:] + steps * velocity[:, None]
+
+
+# --------------------------------------------------------------------------------------------
+# Drawing
+
+
+def speed_colour(speed_mps: float, max_speed_mps: float = 15.0) -> tuple[int, int, int]:
+    """BGR colour of a speed on the ramp red (stopped) -> teal -> blue (>= max_speed_mps)."""
+    t = float(np.clip(speed_mps / max_speed_mps, 0.0, 1.0)) * (len(_SPEED_STOPS) - 1)
+    lo = min(int(t), len(_SPEED_STOPS) - 2)
+    frac = t - lo
+    a, b = np.array(_SPEED_STOPS[lo]), np.array(_SPEED_STOPS[lo + 1])
+    return tuple(int(round(v)) for v in a + (b - a) * frac)  # type: ignore[return-value]
+
+
+def _fixed(points_px: np.ndarray) -> np.ndarray:
+    return np.rint(np.asarray(points_px) * _FIX).astype(np.int32)
+
+
+def _dashed(image: np.ndarray, points_px: np.ndarray, colour, thickness: int, dash_px: float):
+    """Dashed polyline through continuous pixel points (K, 2)."""
+    pts = np.asarray(points_px, dtype=np.float64)
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    dist = np.concatenate([[0.0], np.cumsum(seg)])
+    if dist[-1] <= 0:
+        return
+    marks = np.arange(0.0, dist[-1] + dash_px, dash_px)
+    along = np.stack([np.interp(marks, dist, pts[:, k]) for k in range(2)], axis=1)
+    for start in range(0, len(along) - 1, 2):
+        piece = _fixed(along[start : start + 2])
+        cv2.line(image, tuple(piece[0]), tuple(piece[1]), colour, thickness, cv2.LINE_AA, _SHIFT)
+
+
+def _trajectory(image, points_px, colour, radius: int, dashed: bool = False) -> None:
+    if dashed:
+        _dashed(image, points_px, colour, 2, 10.0)
+    else:
+        cv2.polylines(image, [_fixed(points_px)], False, colour, 2, cv2.LINE_AA, _SHIFT)
+    for point in _fixed(points_px):
+        cv2.circle(image, tuple(point), radius * int(_FIX), colour, -1, cv2.LINE_AA, _SHIFT)
+
+
+def _draw_lanes(canvas: np.ndarray, view: ViewConfig, scene: Scene, origin, heading) -> None:
+    """Lane strips: the target's direction (lane chord within 90 deg of +y) white, else grey."""
+    margin_m = 15.0
+    same, other = [], []
+    for shape_xy_m, width_m in scene.lanes:
+        ego = world_to_ego(shape_xy_m, origin, heading)
+        inside = (
+            (np.abs(ego[:, 0]) < view.half_width_m + margin_m)
+            & (ego[:, 1] > -view.behind_m - margin_m)
+            & (ego[:, 1] < view.ahead_m + margin_m)
+        )
+        if len(ego) < 2 or not inside.any():
+            continue
+        chord = ego[-1] - ego[0]
+        if np.hypot(*chord) < 0.1:
+            chord = ego[1] - ego[0]
+        thickness = max(1, int(round(width_m / view.metres_per_px)))
+        (same if chord[1] > 0 else other).append((_fixed(view.to_px(ego)), thickness))
+    for group, colour in ((other, LANE_OTHER), (same, LANE_SAME)):
+        for points, thickness in group:
+            cv2.polylines(canvas, [points], False, colour, thickness, cv2.LINE_AA, _SHIFT)
+
+
+def _draw_box(canvas, view, corners_ego, colour) -> None:
+    points = _fixed(view.to_px(corners_ego))
+    cv2.fillConvexPoly(canvas, points, colour, cv2.LINE_AA, _SHIFT)
+    cv2.polylines(canvas, [points], True, OUTLINE, 1, cv2.LINE_AA, _SHIFT)
+
+
+def _draw_vehicles(canvas, view, scene: Scene, origin, heading, target_id: str) -> tuple:
+    """Other vehicles as speed-coloured boxes; returns the target's (length, width)."""
+    v = scene.vehicles
+    corners = box_corners(v["x_m"], v["y_m"], v["heading_rad"], v["length_m"], v["width_m"])
+    target_size = DEFAULT_SIZE_M
+    for i, vehicle_id in enumerate(v["vehicle_id"]):
+        if vehicle_id == target_id:
+            target_size = (float(v["length_m"][i]), float(v["width_m"][i]))
+            continue
+        ego = world_to_ego(corners[i], origin, heading)
+        _draw_box(canvas, view, ego, speed_colour(float(v["speed_mps"][i]), view.max_speed_mps))
+    return target_size
+
+
+def _raster_background(
+    view: ViewConfig, raster: np.ndarray, raster_metres_per_px: float
+) -> np.ndarray:
+    """Canvas from the last history step's rasters: LRA light grey, traffic in red."""
+    lra, traffic = raster[-1, 0], raster[-1, 1]
+    h_r, w_r = lra.shape
+    colour = np.zeros((h_r, w_r, 3), np.uint8)
+    colour[:] = BACKGROUND
+    colour[lra > 0] = (190, 190, 190)
+    cars = traffic > 0
+    colour[cars] = np.stack(
+        [np.full(cars.sum(), 40), np.full(cars.sum(), 40), traffic[cars]], axis=1
+    ).astype(np.uint8)
+    # raster pixel centre (u_r + .5, v_r + .5) in ego: x = (u_r + .5 - W/2) * res, y = (H - v_r - .5) * res
+    k = raster_metres_per_px / view.metres_per_px
+    c_u = view.half_width_m / view.metres_per_px - w_r / 2 * k
+    c_v = view.ahead_m / view.metres_per_px - h_r * k
+    affine = np.array([[k, 0.0, c_u + 0.5 * k - 0.5], [0.0, k, c_v + 0.5 * k - 0.5]])
+    height, width = view.canvas_hw
+    return cv2.warpAffine(
+        colour, affine, (width, height), flags=cv2.INTER_NEAREST, borderValue=BACKGROUND
+    )
+
+
+def _put(image, text: str, x: int, y: int, scale: float = 0.5, colour=HEADER_TEXT) -> None:
+    cv2.putText(image, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv2.LINE_AA)
+
+
+def _legends(canvas: np.ndarray, view: ViewConfig, with_speed: bool) -> None:
+    height, width = canvas.shape[:2]
+    rows = (("history", TARGET), ("true future", FUTURE), ("prediction", PREDICTION))
+    rows += (("constant velocity", CONSTANT_VELOCITY),)
+    x0, y0 = 8, height - 10 - 18 * len(rows)
+    cv2.rectangle(canvas, (x0 - 4, y0 - 14), (x0 + 150, height - 6), HEADER_BG, -1)
+    for i, (name, colour) in enumerate(rows):
+        y = y0 + 18 * i
+        if name == "constant velocity":
+            _dashed(canvas, np.array([[x0, y - 4.0], [x0 + 26.0, y - 4.0]]), colour, 2, 6.0)
+        else:
+            cv2.line(canvas, (x0, y - 4), (x0 + 26, y - 4), colour, 2, cv2.LINE_AA)
+        _put(canvas, name, x0 + 32, y, 0.42)
+    if not with_speed:
+        return
+    bar_w, bar_h = 110, 10
+    bx, by = width - bar_w - 14, height - 30
+    cv2.rectangle(canvas, (bx - 8, by - 20), (width - 6, height - 4), HEADER_BG, -1)
+    for i in range(bar_w):
+        colour = speed_colour(view.max_speed_mps * i / (bar_w - 1), view.max_speed_mps)
+        cv2.line(canvas, (bx + i, by), (bx + i, by + bar_h), colour, 1)
+    _put(canvas, "speed", bx, by - 6, 0.4)
+    _put(canvas, "0", bx, by + bar_h + 12, 0.38)
+    _put(canvas, f"{view.max_speed_mps:g}+ m/s", bx + bar_w - 52, by + bar_h + 12, 0.38)
+
+
+def render_scenario(
+    *,
+    origin_xy_m: Sequence[float],
+    heading_rad: float,
+    history_xy_m: np.ndarray,
+    future_xy_m: np.ndarray,
+    pred_xy_m: np.ndarray,
+    cv_xy_m: np.ndarray | None,
+    title: str,
+    subtitle: str = "",
+    target_id: str = "",
+    scene: Scene | None = None,
+    raster: np.ndarray | None = None,
+    raster_metres_per_px: float = 1.2,
+    view: ViewConfig | None = None,
+) -> np.ndarray:
+    """Bird's-eye BGR render (view.image_hw + (3,)) of one sample in its own frame.
+
+    Args:
+        origin_xy_m, heading_rad: the sample frame in the world (origin_x_m/y_m, heading).
+        history_xy_m (12, 2), future_xy_m (15, 2), pred_xy_m (15, 2), cv_xy_m (15, 2) or
+            None: trajectories in the sample frame, metres.
+        title, subtitle: header lines (ASCII).
+        target_id: the target's vehicle id in `scene` (its box is drawn yellow, not ramped).
+        scene: lanes and vehicles (load_scene); None = draw `raster` instead.
+        raster: (12, 2, H, W) uint8 of the sample, used when scene is None.
+        raster_metres_per_px: the raster's resolution.
+    """
+    view = view or ViewConfig()
+    origin = np.asarray(origin_xy_m, dtype=np.float64)
+    height, width = view.canvas_hw
+    target_size = DEFAULT_SIZE_M
+    if scene is not None:
+        canvas = np.full((height, width, 3), BACKGROUND, np.uint8)
+        _draw_lanes(canvas, view, scene, origin, heading_rad)
+        target_size = _draw_vehicles(canvas, view, scene, origin, heading_rad, target_id)
+    elif raster is not None:
+        canvas = _raster_background(view, raster, raster_metres_per_px)
+    else:
+        canvas = np.full((height, width, 3), BACKGROUND, np.uint8)
+    length_m, width_m = target_size
+    target_box = np.array(
+        [[width_m / 2, length_m / 2], [-width_m / 2, length_m / 2],
+         [-width_m / 2, -length_m / 2], [width_m / 2, -length_m / 2]]
+    )  # fmt: skip
+    history = np.asarray(history_xy_m, dtype=np.float64)
+    steps = len(history)
+    for i, point in enumerate(_fixed(view.to_px(history))):  # older = fainter
+        alpha = 0.25 + 0.75 * (i + 1) / steps
+        colour = tuple(int(b + (t - b) * alpha) for b, t in zip(BACKGROUND, TARGET, strict=True))
+        cv2.circle(canvas, tuple(point), 3 * int(_FIX), colour, -1, cv2.LINE_AA, _SHIFT)
+    _draw_box(canvas, view, target_box, TARGET)
+    start = np.zeros((1, 2))
+    _trajectory(canvas, view.to_px(np.vstack([start, future_xy_m])), FUTURE, 3)
+    if cv_xy_m is not None:
+        _trajectory(canvas, view.to_px(np.vstack([start, cv_xy_m])), CONSTANT_VELOCITY, 2, True)
+    _trajectory(canvas, view.to_px(np.vstack([start, pred_xy_m])), PREDICTION, 3)
+    _legends(canvas, view, with_speed=scene is not None)
+
+    header = np.full((view.header_px, width, 3), HEADER_BG, np.uint8)
+    _put(header, title, 8, 20, 0.55)
+    if subtitle:
+        _put(header, subtitle, 8, 42, 0.42)
+    return np.vstack([header, canvas])
+
+
+__all__ = [
+    "EXAMPLE_KINDS",
+    "Scene",
+    "ViewConfig",
+    "constant_velocity_xy",
+    "load_scene",
+    "pick_examples",
+    "read_sample_raster",
+    "render_scenario",
+    "speed_colour",
+]
