@@ -298,7 +298,7 @@ def load_profile(name_or_path: str | Path, overrides: list[str] | tuple[str, ...
 
 def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...], source: str) -> dict:
     """Apply `a.b.c=value` strings in place; the value is TOML (`3`, `0.1`, `"x"`, `[1, 2]`,
-    `true`), and a bare word that is not TOML is taken as a string. Unknown keys are errors."""
+    `true`), and a bare word that is not TOML is taken as a string."""
     for item in overrides:
         key, sep, text = item.lstrip("-").partition("=")
         if not sep or not key:
@@ -313,8 +313,8 @@ def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...], source: 
             if not isinstance(node.get(part), dict):
                 raise ConfigError(f"{source}: override {key}: no section {part!r}")
             node = node[part]
-        if leaf not in node:
-            raise ConfigError(f"{source}: override {key}: unknown key (known: {', '.join(sorted(node))})")
+        # A key the file leaves at its default may be set too; the stage's dataclass then
+        # rejects keys it does not know, naming the file and the key.
         node[leaf] = value
     return data
 

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 import torch
 from tqdm import tqdm
 
@@ -126,7 +127,7 @@ def _meta_arrays(dataset: DatasetInfo, split: str) -> dict[str, np.ndarray]:
     out = {}
     for name in META_COLUMNS:
         column = table.column(name)
-        if column.type == "string":
+        if pa.types.is_string(column.type) or pa.types.is_large_string(column.type):
             out[name] = np.asarray(column.to_pylist(), dtype=str)
         else:
             out[name] = column.to_numpy()
@@ -161,7 +162,7 @@ def predict_split(
     if not checkpoint.is_file():
         raise ConfigError(f"{checkpoint}: checkpoint not found (is {run_dir} a finished run?)")
     _check_resolution(run_dir, info)
-    dev = torch.device(device)
+    dev = resolve_device(device) if isinstance(device, str) else torch.device(device)
     model = model_from_checkpoint(
         checkpoint, expected_raster_shape=info.raster_shape, map_location="cpu"
     ).to(dev)
@@ -268,11 +269,12 @@ def _fmt(value: Any, digits: int = 2) -> str:
 
 def markdown_table(models: Sequence[Mapping[str, Any]]) -> str:
     """The paper-style table: one row per model, in the given order."""
-    head = ["model", "run"] + [title for _, title in TABLE_COLUMNS] + ["samples", "samples/s"]
+    head = ["model", "run", "trained on"] + [title for _, title in TABLE_COLUMNS]
+    head += ["samples", "samples/s"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for entry in models:
         m = entry["metrics"]
-        cells = [entry["title"], f"`{entry['label']}`"]
+        cells = [entry["title"], f"`{entry['label']}`", str(entry.get("trained_on") or "-")]
         cells += [_fmt(m[key], 3 if key == "miss_rate_2m_6s" else 2) for key, _ in TABLE_COLUMNS]
         cells += [str(m["count"]), _fmt(entry["samples_per_s"], 0)]
         lines.append("| " + " | ".join(cells) + " |")
@@ -335,9 +337,7 @@ def error_vs_step_chart(models: Sequence[Mapping[str, Any]]) -> np.ndarray:
     """Mean displacement error against prediction time, one line per model."""
     times_s = [STEP_S * (k + 1) for k in range(FUTURE_STEPS)]
     series = {e["title"] + f" ({e['label']})": (times_s, e["per_step_error_m"]) for e in models}
-    dashed = {
-        e["title"] + f" ({e['label']})" for e in models if e["model"] == "constant_velocity"
-    }
+    dashed = {e["title"] + f" ({e['label']})" for e in models if e["model"] == "constant_velocity"}
     return line_chart(
         series,
         title="displacement error against prediction horizon",
@@ -355,6 +355,7 @@ def error_vs_step_chart(models: Sequence[Mapping[str, Any]]) -> np.ndarray:
 
 def _best_index(models: Sequence[Mapping[str, Any]]) -> int:
     """SAPI (its best run) when evaluated, else the model with the lowest 6 s ADE."""
+
     def ade(i: int) -> float:
         value = models[i]["metrics"]["ade_6s"]
         return value if math.isfinite(value) else math.inf
@@ -382,9 +383,10 @@ def _write_renders(
         cv_errors = np.linalg.norm(cv - gt, axis=-1)
         title = f"{kind.replace('_', ' ')}: {entry['title']} ({entry['label']})"
         subtitle = (
-            f"ADE {errors.mean():.2f} m  FDE {errors[-1]:.2f} m  |  const. vel. ADE "
-            f"{cv_errors.mean():.2f} FDE {cv_errors[-1]:.2f}  |  {preds['sample_id'][index]}"
-            + ("" if scene is not None else "  (raster view)")
+            f"6 s ADE {errors.mean():.2f} m, FDE {errors[-1]:.2f} m  (const. vel. "
+            f"{cv_errors.mean():.2f} / {cv_errors[-1]:.2f} m)\n{preds['sample_id'][index]}, "
+            f"{float(preds['speed_mps'][index]):.1f} m/s"
+            + ("" if scene is not None else "  (raster view: no tracks)")
         )
         image = render_scenario(
             origin_xy_m=(float(preds["origin_x_m"][index]), float(preds["origin_y_m"][index])),

@@ -36,6 +36,8 @@ log = logging.getLogger(__name__)
 EXAMPLE_KINDS = ("straight", "turning", "lane_change", "stopping")
 MOVING_MPS = 3.0
 """A target faster than this at the last history step counts as moving."""
+CLEAR_TURN_M = 10.0
+"""A turning example's true 6 s point lies at least this far sideways, when one does."""
 
 TRACK_COLUMNS = ("vehicle_id", "x_m", "y_m", "heading_rad", "speed_mps", "length_m", "width_m")
 DEFAULT_SIZE_M = (4.6, 1.8)  # length, width of a target missing from the tracks
@@ -64,7 +66,7 @@ class ViewConfig:
     ahead_m: float = 100.0
     behind_m: float = 20.0
     half_width_m: float = 48.0
-    header_px: int = 52
+    header_px: int = 66
     max_speed_mps: float = 15.0  # top of the speed colour ramp
 
     @property
@@ -116,11 +118,12 @@ def pick_examples(
 
     Kinds (a kind without a candidate is left out):
         straight: movement "straight", no stop and no lane change ahead, moving.
-        turning: movement "left" or "right", moving; with `future_xy_m` the sample whose
-            true end point lies furthest sideways (the clearest turn), else the median speed.
+        turning: movement "left" or "right", moving; with `future_xy_m`, among those whose
+            true 6 s point lies >= CLEAR_TURN_M sideways the median such offset (a clear but
+            typical turn; the largest offset when none does), else the median speed.
         lane_change: lane_change_future, moving when any such sample moves.
         stopping: stops_future and moving (stopping for traffic, a sign or a light).
-    Among candidates, the sample of median speed is taken (deterministic).
+    Otherwise, among candidates the sample of median speed is taken (deterministic).
 
     Args:
         meta: columns of the split (N,): movement, speed_mps, lane_change_future,
@@ -144,8 +147,12 @@ def pick_examples(
         if not len(candidates):
             continue
         if kind == "turning" and future_xy_m is not None:
-            sideways = np.abs(np.asarray(future_xy_m)[candidates, -1, 0])
-            picked[kind] = int(candidates[int(np.argmax(sideways))])
+            sideways = np.abs(np.asarray(future_xy_m, dtype=np.float64)[:, -1, 0])
+            clear = candidates[sideways[candidates] >= CLEAR_TURN_M]
+            if len(clear):
+                picked[kind] = _median_pick(clear, sideways)
+            else:
+                picked[kind] = int(candidates[int(np.argmax(sideways[candidates]))])
         else:
             picked[kind] = _median_pick(candidates, speed)
     return picked
@@ -365,7 +372,7 @@ def render_scenario(
         origin_xy_m, heading_rad: the sample frame in the world (origin_x_m/y_m, heading).
         history_xy_m (12, 2), future_xy_m (15, 2), pred_xy_m (15, 2), cv_xy_m (15, 2) or
             None: trajectories in the sample frame, metres.
-        title, subtitle: header lines (ASCII).
+        title, subtitle: header texts (ASCII); the subtitle may hold two lines.
         target_id: the target's vehicle id in `scene` (its box is drawn yellow, not ramped).
         scene: lanes and vehicles (load_scene); None = draw `raster` instead.
         raster: (12, 2, H, W) uint8 of the sample, used when scene is None.
@@ -394,18 +401,18 @@ def render_scenario(
         alpha = 0.25 + 0.75 * (i + 1) / steps
         colour = tuple(int(b + (t - b) * alpha) for b, t in zip(BACKGROUND, TARGET, strict=True))
         cv2.circle(canvas, tuple(point), 3 * int(_FIX), colour, -1, cv2.LINE_AA, _SHIFT)
-    _draw_box(canvas, view, target_box, TARGET)
     start = np.zeros((1, 2))
     _trajectory(canvas, view.to_px(np.vstack([start, future_xy_m])), FUTURE, 3)
     if cv_xy_m is not None:
         _trajectory(canvas, view.to_px(np.vstack([start, cv_xy_m])), CONSTANT_VELOCITY, 2, True)
     _trajectory(canvas, view.to_px(np.vstack([start, pred_xy_m])), PREDICTION, 3)
+    _draw_box(canvas, view, target_box, TARGET)  # on top: the predictions start under it
     _legends(canvas, view, with_speed=scene is not None)
 
     header = np.full((view.header_px, width, 3), HEADER_BG, np.uint8)
     _put(header, title, 8, 20, 0.55)
-    if subtitle:
-        _put(header, subtitle, 8, 42, 0.42)
+    for i, line in enumerate(subtitle.splitlines()[:2]):
+        _put(header, line, 8, 40 + 18 * i, 0.42)
     return np.vstack([header, canvas])
 
 

@@ -15,11 +15,11 @@ Layer by layer (defaults, B = batch, m = 12, n = 15, H x W = 96 x 48):
 
 scene encoder
     raster / 255, keep the chosen channels      (B, m, D, H, W)       D = 2 (1 in ablations)
-    Conv3d(m -> 32, kernel (D, 3, 3), pad 0/1)  (B, 32, 1, H, W)      time steps as channels,
-                                                                      raster channels as depth
-    AvgPool3d((1, 2, 2))                        (B, 32, 1, H/2, W/2)
-    squeeze depth                               (B, 32, H/2, W/2)
-    Conv2d(32 -> 16, 3, stride 2, pad 1)        (B, 16, H/4, W/4)
+    Conv3d(m -> 32, kernel (D, 3, 3),           (B, 32, 1, H/2, W/2)  time steps as channels,
+           stride (1, 2, 2), pad 0/1)                                 raster channels as depth
+    AvgPool3d((1, 2, 2))                        (B, 32, 1, H/4, W/4)
+    squeeze depth                               (B, 32, H/4, W/4)
+    Conv2d(32 -> 16, 3, pad 1)                  (B, 16, H/4, W/4)
     flatten, Linear(16*H/4*W/4 -> 1011), ReLU   (B, 1011)
     Linear(1011 -> m*3), reshape                (B, m, 3)             = T1
 sequence encoder
@@ -52,6 +52,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 # Fixed scale between metres and the network's units: inputs are divided by it, outputs
@@ -171,11 +172,14 @@ class SAPI(TrajectoryModel):
 
         # scene encoder: the kernel depth equals the number of raster channels, so the depth
         # axis collapses to 1 and is squeezed away.
-        self.conv3d = nn.Conv3d(m, conv3d_channels, kernel_size=(depth, 3, 3), padding=(0, 1, 1))
+        # Stride 2 in the plane: the first layer runs on a quarter of the pixels, which makes
+        # the model about 4x cheaper (inference on a CPU) at the same parameter count; a
+        # 1.2 m pixel pair still resolves a lane (3.5 m) and a car (4.6 x 1.8 m).
+        self.conv3d = nn.Conv3d(m, conv3d_channels, kernel_size=(depth, 3, 3), stride=(1, 2, 2),
+                                padding=(0, 1, 1))
         self.pool3d = nn.AvgPool3d(kernel_size=(1, 2, 2))
-        self.conv2d = nn.Conv2d(conv3d_channels, conv2d_channels, 3, stride=2, padding=1)
-        pooled_h, pooled_w = h // 2, w // 2
-        conv_h, conv_w = (pooled_h + 1) // 2, (pooled_w + 1) // 2  # stride 2, pad 1, kernel 3
+        self.conv2d = nn.Conv2d(conv3d_channels, conv2d_channels, 3, stride=1, padding=1)
+        conv_h, conv_w = (h + 1) // 2 // 2, (w + 1) // 2 // 2  # conv3d stride 2, then the pool
         self.scene_fc1 = nn.Linear(conv2d_channels * conv_h * conv_w, scene_hidden)
         self.scene_fc2 = nn.Linear(scene_hidden, m * 3)
 
@@ -196,15 +200,34 @@ class SAPI(TrajectoryModel):
         self.output = nn.Linear(decoder_hidden[1], n * 2)
         self.relu = nn.ReLU()
 
+    def _conv3d(self, raster: torch.Tensor) -> torch.Tensor:
+        """self.conv3d on the uint8 raster (B, m, D, H, W) / 255 -> (B, C3, 1, H', W').
+
+        The kernel's depth equals the input's depth D, so the 3-D convolution is exactly a 2-D
+        one over m*D channels; on CPU it runs as that, channels-last (converted while still
+        uint8), about twice as fast with identical results.
+        """
+        conv = self.conv3d
+        if raster.device.type != "cpu":
+            return conv(raster.float().mul_(1.0 / 255.0))
+        b, m, d, h, w = raster.shape
+        x = raster.reshape(b, m * d, h, w).contiguous(memory_format=torch.channels_last)
+        x = x.float().mul_(1.0 / 255.0)  # (B, m*D, H, W), channels-last
+        weight = conv.weight.reshape(conv.out_channels, m * d, *conv.kernel_size[1:])
+        y = F.conv2d(x, weight, conv.bias, stride=conv.stride[1:], padding=conv.padding[1:])
+        return y.contiguous().unsqueeze(2)
+
     def forward(self, raster: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
         self.check_inputs(raster, history)
         b, m, n = raster.shape[0], self.history_steps, self.future_steps
 
         # scene encoder
-        x = raster[:, :, self._channels].float() / 255.0  # (B, m, D, H, W)
-        x = self.relu(self.conv3d(x))  # (B, C3, 1, H, W)
-        x = self.pool3d(x)  # (B, C3, 1, H/2, W/2)
-        x = x.squeeze(2)  # (B, C3, H/2, W/2)
+        if len(self._channels) < raster.shape[2]:  # ablations: a slice, no gather copy
+            c = self._channels[0]
+            raster = raster[:, :, c : c + 1]
+        x = self.relu(self._conv3d(raster))  # (B, C3, 1, H/2, W/2), input scaled to [0, 1]
+        x = self.pool3d(x)  # (B, C3, 1, H/4, W/4)
+        x = x.squeeze(2)  # (B, C3, H/4, W/4)
         x = self.relu(self.conv2d(x))  # (B, C2, H/4, W/4)
         x = self.relu(self.scene_fc1(x.flatten(1)))  # (B, scene_hidden)
         t1 = self.scene_fc2(x).view(b, m, 3)  # (B, m, 3)
