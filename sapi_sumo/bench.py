@@ -18,6 +18,19 @@ from sapi_sumo.sumo.runner import RunSpec, run_simulation
 
 log = logging.getLogger(__name__)
 BENCHES: dict[str, Callable[[Path], dict[str, str]]] = {}
+_SHARED: dict[str, Path] = {}  # a dataset made by one benchmark, reused by the later ones
+
+
+def _dataset(work: Path) -> Path:
+    """The default-profile dataset of this bench run (built here if `dataset` did not run)."""
+    if "data" not in _SHARED:
+        from sapi_sumo.config import load_profile
+        from sapi_sumo.data.builder import build_dataset, dataset_config
+
+        build_dataset(dataset_config(load_profile("default")), work / "data", workers=2,
+                      profile="default")
+        _SHARED["data"] = work / "data"
+    return _SHARED["data"]
 
 
 def bench(name: str):
@@ -104,6 +117,7 @@ def bench_dataset(work: Path) -> dict[str, str]:
     t0 = time.perf_counter()
     manifest = build_dataset(config, work / "data", workers=2, profile="default")
     wall_s = time.perf_counter() - t0
+    _SHARED["data"] = work / "data"
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu_s = usage.ru_utime + usage.ru_stime
     n = manifest["counts"]["total"]
@@ -125,6 +139,76 @@ def bench_dataset(work: Path) -> dict[str, str]:
         "bytes per sample on disk (goal <= 16,384)": f"{shard_bytes / n:,.0f}",
         "reader, shuffled, 1 core (samples/s, goal >= 3,000)": f"{seen / read_s:,.0f}",
     }
+
+
+@bench("train")
+def bench_train(work: Path) -> dict[str, str]:
+    """Training samples/s per model on CPU (batch 64, this machine's threads), the loader
+    ratio (training step fed from memory / fed by the real loader), and inference latency at
+    batch size 1 (median of 30 calls)."""
+    import statistics
+
+    import torch
+
+    from sapi_sumo.data.reader import make_loader, open_dataset
+    from sapi_sumo.losses import huber_loss
+    from sapi_sumo.models.registry import count_parameters, create_model, model_names
+    from sapi_sumo.train import measure_loader_ratio
+
+    info = open_dataset(_dataset(work))
+    batch = next(iter(make_loader(info, "train", 64, shuffle=True, seed=0)))
+    out: dict[str, str] = {}
+    for name in model_names():
+        torch.manual_seed(0)
+        model = create_model(name, raster_hw=info.raster_hw)
+        params = count_parameters(model)
+        if model.requires_training:
+            optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
+            steps = 2 if name == "resnet34" else 6
+            for i in range(steps + 1):
+                if i == 1:
+                    t0 = time.perf_counter()
+                loss = huber_loss(model(batch["raster"], batch["history"]), batch["future"])
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+            out[f"{name}: training samples/s ({params:,} params)"] = (
+                f"{steps * 64 / (time.perf_counter() - t0):,.0f}")
+        model.eval()
+        one_r, one_h = batch["raster"][:1], batch["history"][:1]
+        times = []
+        with torch.inference_mode():
+            for _ in range(31):
+                t0 = time.perf_counter()
+                model(one_r, one_h)
+                times.append(time.perf_counter() - t0)
+        out[f"{name}: latency at batch 1 (ms)"] = f"{1000 * statistics.median(times[1:]):.2f}"
+    ratio = measure_loader_ratio(info.root, "sapi", batches=20, device="cpu")
+    out["loader ratio, SAPI (memory / real loader, goal >= 0.9)"] = f"{ratio['ratio']:.2f}"
+    return out
+
+
+@bench("eval")
+def bench_eval(work: Path) -> dict[str, str]:
+    """SAPI evaluation rate on CPU over the default test split: model time, batch 256."""
+    import torch
+
+    from sapi_sumo.data.reader import make_loader, open_dataset
+    from sapi_sumo.models.registry import create_model
+
+    info = open_dataset(_dataset(work))
+    model = create_model("sapi", raster_hw=info.raster_hw).eval()
+    batches = list(make_loader(info, "test", 256, shuffle=False))
+    with torch.inference_mode():
+        model(batches[0]["raster"], batches[0]["history"])
+        t0 = time.perf_counter()
+        n = 0
+        for b in batches:
+            model(b["raster"], b["history"])
+            n += len(b["history"])
+        model_s = time.perf_counter() - t0
+    return {"SAPI eval samples/s, CPU, batch 256 (goal >= 2,000)": f"{n / model_s:,.0f}",
+            "test samples": f"{n}"}
 
 
 def main(args: argparse.Namespace) -> int:
