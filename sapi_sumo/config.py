@@ -81,13 +81,19 @@ class Scenario:
     vehicles: tuple[VehicleType, ...]
     densities: Mapping[str, float]  # level name -> demand multiplier
     source: str = ""
+    # Networks that are not shipped have no named approaches: each fringe edge leading in
+    # gets this demand (veh/h at factor 1.0) instead, see sumo/demand.py.
+    source_vehicles_per_hour: float = 0.0
 
     @property
     def record_every_steps(self) -> int:
         return round(self.record_period_s / self.step_length_s)
 
     def mean_approach_vph(self) -> float:
-        return sum(a.vehicles_per_hour for a in self.approaches) / max(1, len(self.approaches))
+        """Mean demand per approach (veh/h at factor 1); per source edge without approaches."""
+        if not self.approaches:
+            return self.source_vehicles_per_hour
+        return sum(a.vehicles_per_hour for a in self.approaches) / len(self.approaches)
 
     def density_factor(self, density: str | float) -> tuple[str, float]:
         """Resolve a density level name or a numeric mean demand (veh/h per approach).

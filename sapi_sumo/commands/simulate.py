@@ -30,7 +30,8 @@ def generic_scenario(net_path: Path) -> Scenario:
     with demand generated on the network's own fringe edges (see sumo/demand.py)."""
     base = load_scenario("four_leg_signalised")
     name = net_path.name.removesuffix(".net.xml")
-    return replace(base, name=name, network=str(net_path), approaches=(), source=str(net_path))
+    return replace(base, name=name, network=str(net_path), approaches=(), source=str(net_path),
+                   source_vehicles_per_hour=base.mean_approach_vph())
 
 
 def run_specs(scenarios: list[Scenario], densities: list[str] | None, runs: int | None,

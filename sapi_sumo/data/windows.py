@@ -75,7 +75,7 @@ def find_windows(
     contiguous = np.zeros(n, dtype=bool)
     contiguous[1:] = same_vehicle[1:] & (np.abs(np.diff(t_sorted) - STEP_S) < 1e-6)
     seg_start = np.flatnonzero(~contiguous)
-    seg_end = np.append(seg_start[1:], n)
+    seg_end = np.append(seg_start[1:], n) if n else seg_start
 
     # movement per record: direction of the next intersection-internal lane (backward fill),
     # falling back to the previous one; "none" when the vehicle never crosses a junction
