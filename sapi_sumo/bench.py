@@ -27,8 +27,9 @@ def _dataset(work: Path) -> Path:
         from sapi_sumo.config import load_profile
         from sapi_sumo.data.builder import build_dataset, dataset_config
 
-        build_dataset(dataset_config(load_profile("default")), work / "data", workers=2,
-                      profile="default")
+        build_dataset(
+            dataset_config(load_profile("default")), work / "data", workers=2, profile="default"
+        )
         _SHARED["data"] = work / "data"
     return _SHARED["data"]
 
@@ -52,7 +53,9 @@ def bench_simulate(work: Path) -> dict[str, str]:
         run_simulation(RunSpec(s, "high", 0, work / f"bare{i}"), record=False)
         bare.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        steps = run_simulation(RunSpec(s, "high", 0, work / f"rec{i}"), overwrite=True).vehicle_steps
+        steps = run_simulation(
+            RunSpec(s, "high", 0, work / f"rec{i}"), overwrite=True
+        ).vehicle_steps
         recorded.append(time.perf_counter() - t0)
     ratio = min(recorded) / min(bare)
     return {
@@ -88,10 +91,17 @@ def bench_raster(work: Path) -> dict[str, str]:
     t0 = time.process_time()
     for rows in steps:
         out = rasteriser.render(
-            np.arange(len(rows)), arrays["x_m"][rows], arrays["y_m"][rows],
-            arrays["heading_rad"][rows], arrays["speed_mps"][rows], arrays["length_m"][rows],
-            arrays["width_m"][rows], list(arrays["lane_id"][rows]), arrays["lane_pos_m"][rows],
-            list(arrays["vclass"][rows]))
+            np.arange(len(rows)),
+            arrays["x_m"][rows],
+            arrays["y_m"][rows],
+            arrays["heading_rad"][rows],
+            arrays["speed_mps"][rows],
+            arrays["length_m"][rows],
+            arrays["width_m"][rows],
+            list(arrays["lane_id"][rows]),
+            arrays["lane_pos_m"][rows],
+            list(arrays["vclass"][rows]),
+        )
         frames += len(out)
     cpu_s = time.process_time() - t0
     return {
@@ -173,7 +183,8 @@ def bench_train(work: Path) -> dict[str, str]:
                 loss.backward()
                 optimizer.step()
             out[f"{name}: training samples/s ({params:,} params)"] = (
-                f"{steps * 64 / (time.perf_counter() - t0):,.0f}")
+                f"{steps * 64 / (time.perf_counter() - t0):,.0f}"
+            )
         model.eval()
         one_r, one_h = batch["raster"][:1], batch["history"][:1]
         times = []
@@ -207,8 +218,10 @@ def bench_eval(work: Path) -> dict[str, str]:
             model(b["raster"], b["history"])
             n += len(b["history"])
         model_s = time.perf_counter() - t0
-    return {"SAPI eval samples/s, CPU, batch 256 (goal >= 2,000)": f"{n / model_s:,.0f}",
-            "test samples": f"{n}"}
+    return {
+        "SAPI eval samples/s, CPU, batch 256 (goal >= 2,000)": f"{n / model_s:,.0f}",
+        "test samples": f"{n}",
+    }
 
 
 def main(args: argparse.Namespace) -> int:

@@ -31,24 +31,41 @@ def command(name: str, help_text: str, target: str):
     return deco
 
 
-@command("networks", "build every shipped network (or the named ones) with netconvert",
-         "sapi_sumo.commands.networks:main")
+@command(
+    "networks",
+    "build every shipped network (or the named ones) with netconvert",
+    "sapi_sumo.commands.networks:main",
+)
 def _networks(p: argparse.ArgumentParser) -> None:
     p.add_argument("names", nargs="*", help="network names (default: all shipped)")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.add_argument("--png", action="store_true", help="also draw networks/<name>/<name>.png")
 
 
-@command("simulate", "run SUMO simulations of scenarios at densities and record tracks",
-         "sapi_sumo.commands.simulate:main")
+@command(
+    "simulate",
+    "run SUMO simulations of scenarios at densities and record tracks",
+    "sapi_sumo.commands.simulate:main",
+)
 def _simulate(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", action="append", default=None,
-                   help="scenario name or TOML path; repeatable; 'all' (default) for every one")
-    p.add_argument("--density", action="append", default=None,
-                   help="density level (low, medium, high, ...) or mean veh/h per approach; "
-                        "repeatable; default: every level of the scenario")
-    p.add_argument("--net", default=None,
-                   help="any SUMO .net.xml instead of the shipped scenarios (generic demand)")
+    p.add_argument(
+        "--scenario",
+        action="append",
+        default=None,
+        help="scenario name or TOML path; repeatable; 'all' (default) for every one",
+    )
+    p.add_argument(
+        "--density",
+        action="append",
+        default=None,
+        help="density level (low, medium, high, ...) or mean veh/h per approach; "
+        "repeatable; default: every level of the scenario",
+    )
+    p.add_argument(
+        "--net",
+        default=None,
+        help="any SUMO .net.xml instead of the shipped scenarios (generic demand)",
+    )
     p.add_argument("--runs", type=int, default=None, help="runs per density (default: scenario's)")
     p.add_argument("--duration-s", type=float, default=None, help="recorded seconds per run")
     p.add_argument("--out", type=Path, default=Path("tracks"), help="output folder [tracks]")
@@ -56,35 +73,52 @@ def _simulate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true", help="re-run finished runs")
 
 
-@command("dataset", "build a dataset folder: simulations -> windows -> rasters -> Parquet shards",
-         "sapi_sumo.commands.dataset:main")
+@command(
+    "dataset",
+    "build a dataset folder: simulations -> windows -> rasters -> Parquet shards",
+    "sapi_sumo.commands.dataset:main",
+)
 def _dataset(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", default="default", help="tiny | default | paper | a TOML path")
     p.add_argument("--data", type=Path, default=None, help="dataset folder [data/<profile>]")
-    p.add_argument("--density", action="append", default=None,
-                   help="density level or mean veh/h per approach (repeatable); "
-                        "default: the profile's levels")
+    p.add_argument(
+        "--density",
+        action="append",
+        default=None,
+        help="density level or mean veh/h per approach (repeatable); default: the profile's levels",
+    )
     p.add_argument("--net", default=None, help="any SUMO .net.xml instead of the shipped scenarios")
     p.add_argument("--workers", type=int, default=None, help="worker processes [all cores]")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace a dataset folder made with another config")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace a dataset folder made with another config"
+    )
     p.epilog = "Any profile key can be overridden: --dataset.stride_steps=2"
 
 
-@command("dataset-stats", "print a dataset's counts and write a PNG grid of example samples",
-         "sapi_sumo.commands.dataset:stats")
+@command(
+    "dataset-stats",
+    "print a dataset's counts and write a PNG grid of example samples",
+    "sapi_sumo.commands.dataset:stats",
+)
 def _dataset_stats(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, required=True, help="dataset folder")
     p.add_argument("--out", type=Path, default=None, help="PNG path [DATA/examples.png]")
     p.add_argument("--samples", type=int, default=4, help="example samples in the grid")
 
 
-@command("render-frame", "write a PNG of one vehicle's scene, LRA, traffic and stacked input",
-         "sapi_sumo.commands.dataset:render_frame")
+@command(
+    "render-frame",
+    "write a PNG of one vehicle's scene, LRA, traffic and stacked input",
+    "sapi_sumo.commands.dataset:render_frame",
+)
 def _render_frame(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tracks", type=Path, required=True, help="a run folder with tracks.parquet")
-    p.add_argument("--vehicle", action="append", default=None,
-                   help="target vehicle id (repeatable; default: one turning vehicle)")
+    p.add_argument(
+        "--vehicle",
+        action="append",
+        default=None,
+        help="target vehicle id (repeatable; default: one turning vehicle)",
+    )
     p.add_argument("--time-s", type=float, default=None, help="time (default: mid-track)")
     p.add_argument("--out", type=Path, default=Path("frames"), help="output folder [frames]")
 
@@ -99,32 +133,44 @@ def _train_common(p: argparse.ArgumentParser) -> None:
     p.epilog = "Any profile key can be overridden: --train.lr=0.001 --model.scene_hidden=512"
 
 
-@command("train", "train one model on a dataset folder; writes a run folder",
-         "sapi_sumo.commands.train:main")
+@command(
+    "train",
+    "train one model on a dataset folder; writes a run folder",
+    "sapi_sumo.commands.train:main",
+)
 def _train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", default="sapi", help="a registered model name [sapi]")
     p.add_argument("--run", type=Path, default=None, help="run folder [runs/<model>-<profile>]")
     _train_common(p)
 
 
-@command("train-all", "train every registered model (or the named ones)",
-         "sapi_sumo.commands.train:train_all")
+@command(
+    "train-all",
+    "train every registered model (or the named ones)",
+    "sapi_sumo.commands.train:train_all",
+)
 def _train_all(p: argparse.ArgumentParser) -> None:
     p.add_argument("models", nargs="*", help="model names (default: all registered)")
     p.add_argument("--runs-root", type=Path, default=Path("runs"), help="parent of run folders")
     _train_common(p)
 
 
-@command("model-summary", "print a model's layers and parameter count",
-         "sapi_sumo.commands.train:summary")
+@command(
+    "model-summary",
+    "print a model's layers and parameter count",
+    "sapi_sumo.commands.train:summary",
+)
 def _model_summary(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", default="sapi", help="a registered model name [sapi]")
     p.add_argument("--height-px", type=int, default=96)
     p.add_argument("--width-px", type=int, default=48)
 
 
-@command("eval", "evaluate trained runs on a dataset's test split; writes a report folder",
-         "sapi_sumo.commands.evaluate:main")
+@command(
+    "eval",
+    "evaluate trained runs on a dataset's test split; writes a report folder",
+    "sapi_sumo.commands.evaluate:main",
+)
 def _eval(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, required=True, help="dataset folder")
     p.add_argument("--runs", nargs="+", default=["runs/*"], help="run folders or globs [runs/*]")
@@ -154,8 +200,11 @@ def main(argv: list[str] | None = None) -> int:
     overrides = [a for a in argv if re.match(r"^--[a-z_]+\.[a-z_.]+=", a)]
     args = build_parser().parse_args([a for a in argv if a not in overrides])
     args.overrides = [a[2:] for a in overrides]
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
-                        format="%(asctime)s %(levelname)s %(message)s", datefmt="%H:%M:%S")
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s %(message)s",
+        datefmt="%H:%M:%S",
+    )
     module_name, func_name = COMMANDS[args.command][2].split(":")
     import importlib
 

@@ -140,8 +140,16 @@ _VEHICLE_KEYS = {f.name for f in dataclasses.fields(VehicleType)} - {"name"}
 _APPROACH_KEYS = {"vehicles_per_hour", "turns"}
 
 
-def _number(data: Mapping[str, Any], key: str, source: str, where: str, *, positive=True,
-            default: float | None = None, integer: bool = False) -> Any:
+def _number(
+    data: Mapping[str, Any],
+    key: str,
+    source: str,
+    where: str,
+    *,
+    positive=True,
+    default: float | None = None,
+    integer: bool = False,
+) -> Any:
     if key not in data:
         if default is None:
             raise _err(source, f"{where}{key}", "missing")
@@ -152,14 +160,18 @@ def _number(data: Mapping[str, Any], key: str, source: str, where: str, *, posit
     if integer and not isinstance(value, int):
         raise _err(source, f"{where}{key}", f"{value!r} is not an integer")
     if not math.isfinite(value) or (positive and value <= 0) or value < 0:
-        raise _err(source, f"{where}{key}", f"{value!r} must be {'positive' if positive else '>= 0'}")
+        raise _err(
+            source, f"{where}{key}", f"{value!r} must be {'positive' if positive else '>= 0'}"
+        )
     return value
 
 
 def _check_keys(data: Mapping[str, Any], allowed: set[str], source: str, where: str) -> None:
     for key in data:
         if key not in allowed:
-            raise _err(source, f"{where}{key}", f"unknown key (allowed: {', '.join(sorted(allowed))})")
+            raise _err(
+                source, f"{where}{key}", f"unknown key (allowed: {', '.join(sorted(allowed))})"
+            )
 
 
 def parse_scenario(data: Mapping[str, Any], name: str, source: str) -> Scenario:
@@ -185,7 +197,9 @@ def parse_scenario(data: Mapping[str, Any], name: str, source: str) -> Scenario:
             raise _err(source, f"{where}turns", "missing or empty table of movement shares")
         for movement in turns:
             if movement not in MOVEMENTS:
-                raise _err(source, f"{where}turns.{movement}", f"unknown movement (use {MOVEMENTS})")
+                raise _err(
+                    source, f"{where}turns.{movement}", f"unknown movement (use {MOVEMENTS})"
+                )
             _number(turns, movement, source, f"{where}turns.", positive=False)
         total = sum(turns.values())
         if abs(total - 1.0) > 1e-6:
@@ -208,8 +222,14 @@ def parse_scenario(data: Mapping[str, Any], name: str, source: str) -> Scenario:
                 continue
             required = f.name in ("share", "length_m", "width_m")
             kwargs[f.name] = float(
-                _number(vdata, f.name, source, where, positive=f.name != "sigma",
-                        default=None if required else getattr(defaults, f.name))
+                _number(
+                    vdata,
+                    f.name,
+                    source,
+                    where,
+                    positive=f.name != "sigma",
+                    default=None if required else getattr(defaults, f.name),
+                )
             )
         vehicles.append(VehicleType(**kwargs))
     if not vehicles:
@@ -331,14 +351,22 @@ def dataclass_from_table(cls: type, table: Mapping[str, Any], source: str, secti
     kwargs = {}
     for key, value in table.items():
         if key not in known:
-            raise _err(source, f"{section}.{key}", f"unknown key (allowed: {', '.join(sorted(known))})")
-        default = getattr(cls, key, None) if not isinstance(getattr(cls, key, None), property) else None
+            raise _err(
+                source, f"{section}.{key}", f"unknown key (allowed: {', '.join(sorted(known))})"
+            )
+        default = (
+            getattr(cls, key, None) if not isinstance(getattr(cls, key, None), property) else None
+        )
         if isinstance(default, bool) and not isinstance(value, bool):
             raise _err(source, f"{section}.{key}", f"{value!r} is not true/false")
         if isinstance(default, int | float) and not isinstance(default, bool):
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise _err(source, f"{section}.{key}", f"{value!r} is not a number")
-            if isinstance(default, int) and not isinstance(default, bool) and not isinstance(value, int):
+            if (
+                isinstance(default, int)
+                and not isinstance(default, bool)
+                and not isinstance(value, int)
+            ):
                 raise _err(source, f"{section}.{key}", f"{value!r} is not an integer")
         if isinstance(default, str) and not isinstance(value, str):
             raise _err(source, f"{section}.{key}", f"{value!r} is not a string")

@@ -15,8 +15,9 @@ import numpy as np
 from sapi_sumo.sumo.networks import find_intersections, lane_shapes
 
 
-def draw_network(net_path: Path, px_per_m: float = 5.0, extent_m: float | None = 90.0,
-                 margin_m: float = 10.0) -> np.ndarray:
+def draw_network(
+    net_path: Path, px_per_m: float = 5.0, extent_m: float | None = 90.0, margin_m: float = 10.0
+) -> np.ndarray:
     """BGR image of the lanes; `extent_m` crops to +-extent around the network's centre."""
     lanes = lane_shapes(net_path)
     pts = np.concatenate([np.asarray(lane.shape_xy_m) for lane in lanes])
@@ -36,7 +37,11 @@ def draw_network(net_path: Path, px_per_m: float = 5.0, extent_m: float | None =
     for lane in sorted(lanes, key=lambda ln: ln.internal):
         if lane.internal and _length(lane.shape_xy_m) < 1.0:
             continue  # the joints of edge splits: nothing to see, would draw as blobs
-        colour = (205, 205, 205) if lane.internal else ((90, 90, 90) if lane.no_change else (150, 150, 150))
+        colour = (
+            (205, 205, 205)
+            if lane.internal
+            else ((90, 90, 90) if lane.no_change else (150, 150, 150))
+        )
         thickness = max(1, int(round(lane.width_m * px_per_m)) - 2)
         cv2.polylines(img, [to_px(lane.shape_xy_m)], False, colour, thickness, cv2.LINE_AA, shift=3)
     for lane in lanes:  # an arrow in the middle of each lane shows its direction
@@ -46,12 +51,28 @@ def draw_network(net_path: Path, px_per_m: float = 5.0, extent_m: float | None =
         a, b = p[0], p[-1]
         mid, direction = 0.5 * (a + b), (b - a) / max(1e-9, np.linalg.norm(b - a))
         tail, tip = mid - direction * 8 * 6, mid + direction * 8 * 6
-        cv2.arrowedLine(img, tuple(np.round(tail).astype(int)), tuple(np.round(tip).astype(int)),
-                        (255, 255, 255), 1, cv2.LINE_AA, shift=3, tipLength=0.4)
+        cv2.arrowedLine(
+            img,
+            tuple(np.round(tail).astype(int)),
+            tuple(np.round(tip).astype(int)),
+            (255, 255, 255),
+            1,
+            cv2.LINE_AA,
+            shift=3,
+            tipLength=0.4,
+        )
     name = Path(net_path).name.removesuffix(".net.xml")
     cv2.putText(img, name, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(img, "dark: solid lines, no lane change; light: junction", (8, 42), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (60, 60, 60), 1,
-                cv2.LINE_AA)
+    cv2.putText(
+        img,
+        "dark: solid lines, no lane change; light: junction",
+        (8, 42),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.45,
+        (60, 60, 60),
+        1,
+        cv2.LINE_AA,
+    )
     return img
 
 

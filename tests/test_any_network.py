@@ -16,9 +16,25 @@ from sapi_sumo.sumo.networks import find_intersections
 @pytest.fixture(scope="module")
 def grid_net(tmp_path_factory):
     path = tmp_path_factory.mktemp("grid") / "grid.net.xml"
-    subprocess.run([binary("netgenerate"), "--grid", "--grid.number", "3", "--grid.length", "150",
-                    "--default.lanenumber", "2", "--grid.attach-length", "100",
-                    "--no-turnarounds", "-o", str(path)], check=True, capture_output=True)
+    subprocess.run(
+        [
+            binary("netgenerate"),
+            "--grid",
+            "--grid.number",
+            "3",
+            "--grid.length",
+            "150",
+            "--default.lanenumber",
+            "2",
+            "--grid.attach-length",
+            "100",
+            "--no-turnarounds",
+            "-o",
+            str(path),
+        ],
+        check=True,
+        capture_output=True,
+    )
     return path
 
 
@@ -30,17 +46,45 @@ def test_intersections_are_found(grid_net):
 
 def test_simulate_any_network(grid_net, tmp_path):
     out = tmp_path / "tracks"
-    assert cli(["simulate", "--net", str(grid_net), "--density", "medium", "--runs", "1",
-                "--duration-s", "30", "--out", str(out), "--workers", "1"]) == 0
+    assert (
+        cli(
+            [
+                "simulate",
+                "--net",
+                str(grid_net),
+                "--density",
+                "medium",
+                "--runs",
+                "1",
+                "--duration-s",
+                "30",
+                "--out",
+                str(out),
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
     (run,) = list(out.iterdir())
     table = pq.read_table(run / "tracks.parquet")
     assert table.num_rows > 100
 
 
 def test_dataset_from_any_network(grid_net, tmp_path):
-    config = replace(DatasetConfig(), net=str(grid_net), densities=("medium",),
-                     runs_per_density=3, warmup_s=60.0, duration_s=20.0)
+    config = replace(
+        DatasetConfig(),
+        net=str(grid_net),
+        densities=("medium",),
+        runs_per_density=3,
+        warmup_s=60.0,
+        duration_s=20.0,
+    )
     manifest = build_dataset(config, tmp_path / "d", workers=1, profile="tests")
     assert manifest["counts"]["total"] > 0
     assert set(manifest["counts"]["junction_kind"]) == {"four_leg"}
-    assert manifest["counts"]["movement"].get("left", 0) + manifest["counts"]["movement"].get("right", 0) > 0
+    assert (
+        manifest["counts"]["movement"].get("left", 0)
+        + manifest["counts"]["movement"].get("right", 0)
+        > 0
+    )

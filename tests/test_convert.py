@@ -49,5 +49,11 @@ def test_front_bumper_to_centre(front, heading, length, centre):
 
 def test_sumo_pose_to_centre_combines_both():
     # A 4.6 m car whose front bumper is at (20, 5), heading navigational 270 (west).
-    cx, cy, h = sumo_pose_to_centre(np.array([20.0]), np.array([5.0]), np.array([270.0]), np.array([4.6]))
-    assert cx[0] == pytest.approx(22.3) and cy[0] == pytest.approx(5.0) and h[0] == pytest.approx(math.pi)
+    cx, cy, h = sumo_pose_to_centre(
+        np.array([20.0]), np.array([5.0]), np.array([270.0]), np.array([4.6])
+    )
+    assert (
+        cx[0] == pytest.approx(22.3)
+        and cy[0] == pytest.approx(5.0)
+        and h[0] == pytest.approx(math.pi)
+    )

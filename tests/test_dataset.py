@@ -37,7 +37,9 @@ def test_samples_have_the_documented_shapes_and_frames(tiny_dataset):
     table = load(tiny_dataset)
     meta = schema_metadata(table.schema, "shard")
     assert meta["raster_shape"] == [12, 2, 96, 48]
-    raster = np.frombuffer(table["raster"].combine_chunks().buffers()[1], np.uint8).reshape(-1, 12, 2, 96, 48)
+    raster = np.frombuffer(table["raster"].combine_chunks().buffers()[1], np.uint8).reshape(
+        -1, 12, 2, 96, 48
+    )
     assert len(raster) == table.num_rows
     assert set(np.unique(raster[:, :, 0])) <= {0, 255}  # LRA is a mask
     assert (raster[:, :, 0] > 0).any(axis=(2, 3)).all()  # every frame shows the target's lane
@@ -56,8 +58,12 @@ def test_splits_are_by_run_and_vehicle(tiny_dataset):
     table = load(tiny_dataset)
     runs = {}
     vehicles = {}
-    for split, run, vid in zip(table["split"].to_pylist(), table["run_id"].to_pylist(),
-                               table["vehicle_id"].to_pylist(), strict=True):
+    for split, run, vid in zip(
+        table["split"].to_pylist(),
+        table["run_id"].to_pylist(),
+        table["vehicle_id"].to_pylist(),
+        strict=True,
+    ):
         runs.setdefault(run, set()).add(split)
         vehicles.setdefault((run, vid), set()).add(split)
     assert all(len(s) == 1 for s in runs.values())
@@ -79,7 +85,8 @@ def test_same_config_same_bytes(tiny_dataset, tmp_path):
     b = build_dataset(config, tmp_path / "b", workers=1, profile="tests")
     assert [s["sha256"] for s in a["shards"]] == [s["sha256"] for s in b["shards"]]
     assert [s["sha256"] for s in a["shards"]] == [
-        s["sha256"] for s in json.loads((tiny_dataset / "manifest.json").read_text())["shards"]
+        s["sha256"]
+        for s in json.loads((tiny_dataset / "manifest.json").read_text())["shards"]
         if s["scenario"] == "t_priority"
     ]
 
@@ -104,7 +111,9 @@ def test_other_config_into_same_folder_is_refused(tmp_path):
     build_dataset(config, root, workers=1, profile="tests")
     with pytest.raises(ConfigError, match="another config"):
         build_dataset(replace(config, stride_steps=2), root, workers=1, profile="tests")
-    m = build_dataset(replace(config, stride_steps=2), root, workers=1, profile="tests", overwrite=True)
+    m = build_dataset(
+        replace(config, stride_steps=2), root, workers=1, profile="tests", overwrite=True
+    )
     assert m["config"]["dataset"]["stride_steps"] == 2
 
 

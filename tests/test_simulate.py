@@ -38,7 +38,13 @@ def test_short_run_records_tracks(name, tmp_path):
     assert times.min() >= 30.0 and np.allclose(np.diff(times), 0.4)
     heading = table["heading_rad"].to_numpy()
     assert (heading > -math.pi - 1e-9).all() and (heading <= math.pi + 1e-9).all()
-    assert set(table["vclass"].to_pylist()) <= {"passenger", "delivery", "truck", "bus", "motorcycle"}
+    assert set(table["vclass"].to_pylist()) <= {
+        "passenger",
+        "delivery",
+        "truck",
+        "bus",
+        "motorcycle",
+    }
     meta = pq.read_schema(tmp_path / "run" / "tracks.parquet").metadata
     assert b"sapi_sumo.run" in meta and str(spec.seed).encode() in meta[b"sapi_sumo.run"]
     for extra in ("signals.parquet", "events.parquet", "run.json", "routes.rou.xml"):
@@ -47,7 +53,9 @@ def test_short_run_records_tracks(name, tmp_path):
 
 def test_vehicle_centres_lie_on_lanes(tmp_path):
     """Centres (not bumpers) of vehicles going east sit mid-lane, half a length back."""
-    run_simulation(RunSpec(short("four_leg_signalised", duration_s=60.0), "high", 0, tmp_path / "run"))
+    run_simulation(
+        RunSpec(short("four_leg_signalised", duration_s=60.0), "high", 0, tmp_path / "run")
+    )
     table = pq.read_table(tmp_path / "run" / "tracks.parquet")
     lane = table["lane_id"].to_numpy(zero_copy_only=False)
     heading = table["heading_rad"].to_numpy()
@@ -71,7 +79,10 @@ def test_same_seed_same_tracks_other_seed_other_tracks(tmp_path):
     b = run_simulation(RunSpec(s, "medium", 0, tmp_path / "b"))
     run_simulation(RunSpec(replace(s, seed=s.seed + 1), "medium", 0, tmp_path / "c"))
     assert a.vehicle_steps == b.vehicle_steps
-    files = [(p / "tracks.parquet").read_bytes() for p in (tmp_path / "a", tmp_path / "b", tmp_path / "c")]
+    files = [
+        (p / "tracks.parquet").read_bytes()
+        for p in (tmp_path / "a", tmp_path / "b", tmp_path / "c")
+    ]
     assert files[0] == files[1]
     assert files[0] != files[2]
 
@@ -93,7 +104,11 @@ def test_finished_run_is_kept(tmp_path):
 def test_turn_shares_follow_the_scenario(tmp_path):
     s = replace(load_scenario("four_leg_signalised"), warmup_s=0.0, duration_s=600.0)
     run_simulation(RunSpec(s, "medium", 0, tmp_path / "run"))
-    ids = set(pq.read_table(tmp_path / "run" / "tracks.parquet", columns=["vehicle_id"])["vehicle_id"].to_pylist())
+    ids = set(
+        pq.read_table(tmp_path / "run" / "tracks.parquet", columns=["vehicle_id"])[
+            "vehicle_id"
+        ].to_pylist()
+    )
     flows = [vid.rsplit(".", 1)[0] for vid in ids]
     straight = sum(f.endswith("_straight") for f in flows) / len(flows)
     assert 0.5 < straight < 0.7  # the scenario says 0.6; uniform destinations would give 1/3
@@ -102,10 +117,24 @@ def test_turn_shares_follow_the_scenario(tmp_path):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        pytest.param(["--scenario", "no_such"], "unknown scenario 'no_such'", id="unknown-scenario"),
-        pytest.param(["--scenario", "t_priority", "--density", "-5"], "density: '-5' must be a positive", id="negative-density"),
-        pytest.param(["--scenario", "t_priority", "--density", "lots"], "'lots' is neither a level", id="non-numeric-density"),
-        pytest.param(["--net", "missing.net.xml"], "missing.net.xml: network file not found", id="missing-net"),
+        pytest.param(
+            ["--scenario", "no_such"], "unknown scenario 'no_such'", id="unknown-scenario"
+        ),
+        pytest.param(
+            ["--scenario", "t_priority", "--density", "-5"],
+            "density: '-5' must be a positive",
+            id="negative-density",
+        ),
+        pytest.param(
+            ["--scenario", "t_priority", "--density", "lots"],
+            "'lots' is neither a level",
+            id="non-numeric-density",
+        ),
+        pytest.param(
+            ["--net", "missing.net.xml"],
+            "missing.net.xml: network file not found",
+            id="missing-net",
+        ),
     ],
 )
 def test_bad_input_is_one_line_error(argv, message, tmp_path, capsys):
@@ -130,6 +159,8 @@ def test_unknown_toml_key_names_file_and_key(tmp_path):
     path.write_text(text)
     with pytest.raises(ConfigError, match=r"mine.toml: bogus_key: unknown key"):
         load_scenario(path)
-    path.write_text(text.replace("bogus_key = 3", "").replace("[approach.W]\n", "[approach.W]\nspeed = 3\n"))
+    path.write_text(
+        text.replace("bogus_key = 3", "").replace("[approach.W]\n", "[approach.W]\nspeed = 3\n")
+    )
     with pytest.raises(ConfigError, match=r"mine.toml: approach.W.speed: unknown key"):
         load_scenario(path)

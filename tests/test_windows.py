@@ -9,8 +9,11 @@ from sapi_sumo.data.windows import find_windows
 def track(vid, t0, n, *, x0=-100.0, speed=10.0, lanes=None, edge="W_in_up", lane_index=None):
     t = t0 + 0.4 * np.arange(n)
     return {
-        "time_s": t, "vehicle_id": np.array([vid] * n), "x_m": x0 + speed * 0.4 * np.arange(n),
-        "y_m": np.zeros(n), "speed_mps": np.full(n, speed),
+        "time_s": t,
+        "vehicle_id": np.array([vid] * n),
+        "x_m": x0 + speed * 0.4 * np.arange(n),
+        "y_m": np.zeros(n),
+        "speed_mps": np.full(n, speed),
         "lane_id": np.array(lanes if lanes is not None else [f"{edge}_0"] * n),
         "lane_index": np.array(lane_index if lane_index is not None else [0] * n),
         "edge_id": np.array([edge] * n),
@@ -26,12 +29,22 @@ JUNCTION = np.array([[0.0, 0.0]])
 
 @pytest.mark.parametrize(
     "n, stride, expected",
-    [pytest.param(27, 1, 1, id="exactly-one"), pytest.param(26, 1, 0, id="too-short"),
-     pytest.param(40, 4, 4, id="stride-4"), pytest.param(40, 1, 14, id="stride-1")],
+    [
+        pytest.param(27, 1, 1, id="exactly-one"),
+        pytest.param(26, 1, 0, id="too-short"),
+        pytest.param(40, 4, 4, id="stride-4"),
+        pytest.param(40, 1, 14, id="stride-1"),
+    ],
 )
 def test_window_count(n, stride, expected):
-    w = find_windows(track("a", 0.0, n, x0=-20.0, speed=0.5), JUNCTION, {}, {},
-                     stride_steps=stride, max_distance_m=1e9)
+    w = find_windows(
+        track("a", 0.0, n, x0=-20.0, speed=0.5),
+        JUNCTION,
+        {},
+        {},
+        stride_steps=stride,
+        max_distance_m=1e9,
+    )
     assert len(w.rows) == expected
     assert w.rows.shape[1:] == (27,) if expected else True
 
@@ -44,18 +57,24 @@ def test_gap_splits_a_vehicle_that_left_and_came_back():
 
 def test_distance_filter_uses_last_history_position():
     # moving east at 10 m/s from x=-300: last history x = -300 + 4*11 = -256
-    w = find_windows(track("a", 0.0, 27, x0=-300.0), JUNCTION, {}, {}, stride_steps=1,
-                     max_distance_m=250.0)
+    w = find_windows(
+        track("a", 0.0, 27, x0=-300.0), JUNCTION, {}, {}, stride_steps=1, max_distance_m=250.0
+    )
     assert len(w.rows) == 0
-    w = find_windows(track("a", 0.0, 27, x0=-300.0), JUNCTION, {}, {}, stride_steps=1,
-                     max_distance_m=260.0)
+    w = find_windows(
+        track("a", 0.0, 27, x0=-300.0), JUNCTION, {}, {}, stride_steps=1, max_distance_m=260.0
+    )
     assert len(w.rows) == 1 and w.distance_to_junction_m[0] == pytest.approx(256.0)
 
 
 def test_teleport_inside_window_drops_it():
     tracks = track("a", 0.0, 27)
-    kept = find_windows(tracks, JUNCTION, {}, {"a": np.array([50.0])}, stride_steps=1, max_distance_m=1e9)
-    dropped = find_windows(tracks, JUNCTION, {}, {"a": np.array([5.0])}, stride_steps=1, max_distance_m=1e9)
+    kept = find_windows(
+        tracks, JUNCTION, {}, {"a": np.array([50.0])}, stride_steps=1, max_distance_m=1e9
+    )
+    dropped = find_windows(
+        tracks, JUNCTION, {}, {"a": np.array([5.0])}, stride_steps=1, max_distance_m=1e9
+    )
     assert len(kept.rows) == 1 and len(dropped.rows) == 0
 
 

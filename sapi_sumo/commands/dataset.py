@@ -26,8 +26,9 @@ def main(args: argparse.Namespace) -> int:
     if args.net:
         config = replace(config, net=str(args.net))
     data = args.data or Path("data") / Path(args.profile).stem
-    manifest = build_dataset(config, data, overwrite=args.overwrite, workers=args.workers,
-                             profile=str(args.profile))
+    manifest = build_dataset(
+        config, data, overwrite=args.overwrite, workers=args.workers, profile=str(args.profile)
+    )
     print_counts(manifest)
     print(f"dataset: {data}")
     return 0
@@ -62,18 +63,29 @@ def stats(args: argparse.Namespace) -> int:
         for step in (0, 6, 11):
             images += [raster[step, 0], raster[step, 1]]
             labels += [f"LRA t{step - 11}", f"traffic t{step - 11}"]
-        images.append(trajectory_panel(raster[11], np.reshape(sample["history_xy_m"], (12, 2)),
-                                       np.reshape(sample["future_xy_m"], (15, 2)),
-                                       info.metres_per_px))
+        images.append(
+            trajectory_panel(
+                raster[11],
+                np.reshape(sample["history_xy_m"], (12, 2)),
+                np.reshape(sample["future_xy_m"], (15, 2)),
+                info.metres_per_px,
+            )
+        )
         labels.append(f"{sample['movement']} {sample['vclass']} {sample['speed_mps']:.0f} m/s")
     out = args.out or info.root / "examples.png"
-    save_png(out, image_grid(images, 7, labels, cell_size=(3 * info.raster_shape[2], 3 * info.raster_shape[3])))
+    save_png(
+        out,
+        image_grid(
+            images, 7, labels, cell_size=(3 * info.raster_shape[2], 3 * info.raster_shape[3])
+        ),
+    )
     print(f"examples: {out}")
     return 0
 
 
-def trajectory_panel(frame: np.ndarray, history: np.ndarray, future: np.ndarray,
-                     metres_per_px: float, scale: int = 3) -> np.ndarray:
+def trajectory_panel(
+    frame: np.ndarray, history: np.ndarray, future: np.ndarray, metres_per_px: float, scale: int = 3
+) -> np.ndarray:
     """Last history frame (LRA grey, traffic red) with history (blue) and future (green)."""
     _, h, w = frame.shape
     img = np.zeros((h, w, 3), np.uint8)
@@ -87,7 +99,9 @@ def trajectory_panel(frame: np.ndarray, history: np.ndarray, future: np.ndarray,
         return np.round(np.stack([u, v], 1)).astype(np.int32)
 
     cv2.polylines(img, [px(history)], False, (255, 160, 60), 2, cv2.LINE_AA)
-    cv2.polylines(img, [px(np.vstack([history[-1:], future]))], False, (80, 220, 80), 2, cv2.LINE_AA)
+    cv2.polylines(
+        img, [px(np.vstack([history[-1:], future]))], False, (80, 220, 80), 2, cv2.LINE_AA
+    )
     return img
 
 
@@ -101,7 +115,11 @@ def render_frame(args: argparse.Namespace) -> int:
     table = pq.read_table(args.tracks / "tracks.parquet")
     time_s = table["time_s"].to_numpy()
     times = np.unique(time_s)
-    t = times[len(times) // 2] if args.time_s is None else times[np.argmin(np.abs(times - args.time_s))]
+    t = (
+        times[len(times) // 2]
+        if args.time_s is None
+        else times[np.argmin(np.abs(times - args.time_s))]
+    )
     step = table.filter(np.isclose(time_s, t)).to_pydict()
     ids = step["vehicle_id"]
     if args.vehicle:
@@ -113,10 +131,14 @@ def render_frame(args: argparse.Namespace) -> int:
         targets = [ids[(turning or list(near))[0]]]
     vehicles = {
         "vehicle_ids": ids,
-        "x_m": np.asarray(step["x_m"]), "y_m": np.asarray(step["y_m"]),
-        "heading_rad": np.asarray(step["heading_rad"]), "speed_mps": np.asarray(step["speed_mps"]),
-        "length_m": np.asarray(step["length_m"]), "width_m": np.asarray(step["width_m"]),
-        "lane_ids": step["lane_id"], "lane_pos_m": np.asarray(step["lane_pos_m"]),
+        "x_m": np.asarray(step["x_m"]),
+        "y_m": np.asarray(step["y_m"]),
+        "heading_rad": np.asarray(step["heading_rad"]),
+        "speed_mps": np.asarray(step["speed_mps"]),
+        "length_m": np.asarray(step["length_m"]),
+        "width_m": np.asarray(step["width_m"]),
+        "lane_ids": step["lane_id"],
+        "lane_pos_m": np.asarray(step["lane_pos_m"]),
         "vclass": step["vclass"],
     }
     net_path = Path(meta["network_file"])

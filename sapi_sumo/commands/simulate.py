@@ -30,12 +30,23 @@ def generic_scenario(net_path: Path) -> Scenario:
     with demand generated on the network's own fringe edges (see sumo/demand.py)."""
     base = load_scenario("four_leg_signalised")
     name = net_path.name.removesuffix(".net.xml")
-    return replace(base, name=name, network=str(net_path), approaches=(), source=str(net_path),
-                   source_vehicles_per_hour=base.mean_approach_vph())
+    return replace(
+        base,
+        name=name,
+        network=str(net_path),
+        approaches=(),
+        source=str(net_path),
+        source_vehicles_per_hour=base.mean_approach_vph(),
+    )
 
 
-def run_specs(scenarios: list[Scenario], densities: list[str] | None, runs: int | None,
-              duration_s: float | None, out: Path) -> list[RunSpec]:
+def run_specs(
+    scenarios: list[Scenario],
+    densities: list[str] | None,
+    runs: int | None,
+    duration_s: float | None,
+    out: Path,
+) -> list[RunSpec]:
     specs = []
     for s in scenarios:
         if duration_s is not None:
@@ -53,22 +64,33 @@ def run_specs(scenarios: list[Scenario], densities: list[str] | None, runs: int 
 
 
 def main(args: argparse.Namespace) -> int:
-    specs = run_specs(scenarios_from_args(args.scenario, args.net), args.density, args.runs,
-                      args.duration_s, args.out)
+    specs = run_specs(
+        scenarios_from_args(args.scenario, args.net),
+        args.density,
+        args.runs,
+        args.duration_s,
+        args.out,
+    )
     bar = tqdm(total=len(specs), desc="simulate", unit="run")
 
     def done(result):
         bar.update(1)
         if not result.skipped:
-            bar.set_postfix_str(f"{result.run_id}: {result.vehicle_steps} veh-steps, "
-                                f"{result.teleports} teleports")
+            bar.set_postfix_str(
+                f"{result.run_id}: {result.vehicle_steps} veh-steps, {result.teleports} teleports"
+            )
 
     results = run_many(specs, args.workers, overwrite=args.overwrite, on_done=done)
     bar.close()
     for r in results:
-        state = "kept (already finished)" if r.skipped else (
-            f"{r.vehicle_steps} vehicle-steps, {r.teleports} teleports, {r.collisions} collisions, "
-            f"{r.wall_s:.1f} s")
+        state = (
+            "kept (already finished)"
+            if r.skipped
+            else (
+                f"{r.vehicle_steps} vehicle-steps, {r.teleports} teleports, {r.collisions} collisions, "
+                f"{r.wall_s:.1f} s"
+            )
+        )
         log.info("%s: %s", r.run_id, state)
     log.info("tracks in %s", args.out)
     return 0

@@ -32,9 +32,16 @@ def main(args: argparse.Namespace) -> int:
 
     profile, config, model_kwargs = _config(args)
     run = args.run or Path("runs") / f"{args.model}-{Path(args.profile).stem}"
-    summary = train(_data(args), run, args.model, config, model_kwargs=model_kwargs,
-                    resume=args.resume, overwrite=args.overwrite,
-                    profile_source=profile.get("_source"))
+    summary = train(
+        _data(args),
+        run,
+        args.model,
+        config,
+        model_kwargs=model_kwargs,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        profile_source=profile.get("_source"),
+    )
     print(f"run: {summary['run_dir']}  (best val 6 s ADE {summary.get('best_val_ade_6s')})")
     return 0
 
@@ -49,8 +56,16 @@ def train_all(args: argparse.Namespace) -> int:
         run = root / f"{name}-{Path(args.profile).stem}"
         kwargs = model_kwargs if name.startswith("sapi") else {}
         log.info("training %s -> %s", name, run)
-        train(_data(args), run, name, config, model_kwargs=kwargs, resume=args.resume,
-              overwrite=args.overwrite, profile_source=profile.get("_source"))
+        train(
+            _data(args),
+            run,
+            name,
+            config,
+            model_kwargs=kwargs,
+            resume=args.resume,
+            overwrite=args.overwrite,
+            profile_source=profile.get("_source"),
+        )
         print(f"run: {run}")
     return 0
 

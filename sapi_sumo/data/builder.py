@@ -81,7 +81,9 @@ class DatasetConfig:
 
     def __post_init__(self) -> None:
         if len(self.split_fractions) != 3 or abs(sum(self.split_fractions) - 1) > 1e-6:
-            raise ValueError(f"split_fractions {self.split_fractions} must be 3 numbers summing to 1")
+            raise ValueError(
+                f"split_fractions {self.split_fractions} must be 3 numbers summing to 1"
+            )
         if self.stride_steps < 1 or self.runs_per_density < 1 or self.rows_per_group < 1:
             raise ValueError("stride_steps, runs_per_density and rows_per_group must be >= 1")
         if self.duration_s <= 0 or self.warmup_s < 0:
@@ -134,15 +136,23 @@ def plan(config: DatasetConfig, root: Path) -> list[Task]:
         scenarios = [load_scenario(n) for n in names]
     tasks = []
     for s in scenarios:
-        s = replace(s, warmup_s=config.warmup_s, duration_s=config.duration_s,
-                    runs_per_density=config.runs_per_density, seed=s.seed + config.seed - 1)
+        s = replace(
+            s,
+            warmup_s=config.warmup_s,
+            duration_s=config.duration_s,
+            runs_per_density=config.runs_per_density,
+            seed=s.seed + config.seed - 1,
+        )
         for density in config.densities:
             label, _factor = s.density_factor(density)
             order = list(range(config.runs_per_density))
             random.Random(f"{config.seed}/{s.name}/{label}").shuffle(order)
             for position, run_index in enumerate(order):
-                tasks.append(Task(s, density, run_index, _split_of(position, len(order), config),
-                                  root, config))
+                tasks.append(
+                    Task(
+                        s, density, run_index, _split_of(position, len(order), config), root, config
+                    )
+                )
     return sorted(tasks, key=lambda t: t.spec.run_id)
 
 
@@ -190,19 +200,33 @@ def _samples_table(task: Task) -> pa.Table:
     intersections = graph.intersections()
     junction_xy = np.array([[j.x_m, j.y_m] for j in intersections]).reshape(-1, 2)
     prefixes = tuple(f":{j.junction_id}_" for j in intersections)
-    internal_direction = {c.via_lane: c.direction for c in graph.connections
-                          if c.via_lane and c.via_lane.startswith(prefixes)}
-    internal_direction.update({c.from_lane: c.direction for c in graph.connections
-                               if c.from_lane.startswith(prefixes) and c.from_lane not in internal_direction})
+    internal_direction = {
+        c.via_lane: c.direction
+        for c in graph.connections
+        if c.via_lane and c.via_lane.startswith(prefixes)
+    }
+    internal_direction.update(
+        {
+            c.from_lane: c.direction
+            for c in graph.connections
+            if c.from_lane.startswith(prefixes) and c.from_lane not in internal_direction
+        }
+    )
     taint: dict[str, list[float]] = {}
     for t, v in zip(events["time_s"], events["vehicle_id"], strict=True):
         taint.setdefault(v, []).append(t)
-    windows = find_windows(cols, junction_xy, internal_direction,
-                           {k: np.asarray(v) for k, v in taint.items()},
-                           stride_steps=cfg.stride_steps, max_distance_m=cfg.max_distance_to_junction_m)
+    windows = find_windows(
+        cols,
+        junction_xy,
+        internal_direction,
+        {k: np.asarray(v) for k, v in taint.items()},
+        stride_steps=cfg.stride_steps,
+        max_distance_m=cfg.max_distance_to_junction_m,
+    )
     k = len(windows.rows)
-    raster_cfg = RasterConfig(height_px=cfg.height_px, width_px=cfg.width_px,
-                              metres_per_px=cfg.metres_per_px, d_m=cfg.d_m)
+    raster_cfg = RasterConfig(
+        height_px=cfg.height_px, width_px=cfg.width_px, metres_per_px=cfg.metres_per_px, d_m=cfg.d_m
+    )
     shape = cfg.raster_shape
     schema = sample_schema(shape, cfg.metres_per_px, cfg.d_m)
     if k == 0:
@@ -225,9 +249,16 @@ def _samples_table(task: Task) -> pa.Table:
             continue
         local = np.searchsorted(rows, targets_global)  # rows ascend: the sort is stable
         out = rasteriser.render(
-            local, cols["x_m"][rows], cols["y_m"][rows], cols["heading_rad"][rows],
-            cols["speed_mps"][rows], cols["length_m"][rows], cols["width_m"][rows],
-            list(lane_ids[rows]), cols["lane_pos_m"][rows], list(vclass[rows]),
+            local,
+            cols["x_m"][rows],
+            cols["y_m"][rows],
+            cols["heading_rad"][rows],
+            cols["speed_mps"][rows],
+            cols["length_m"][rows],
+            cols["width_m"][rows],
+            list(lane_ids[rows]),
+            cols["lane_pos_m"][rows],
+            list(vclass[rows]),
         )
         frames[frame_of[targets_global]] = out
     raster = frames[frame_of[hist_rows]]  # (K, 12, 2, H, W)
@@ -271,8 +302,15 @@ def _samples_table(task: Task) -> pa.Table:
         ),
     }
     # Rows in a fixed order: by time, then vehicle (deterministic, and good for compression).
-    table = pa.table({f.name: pa.array(data[f.name], type=f.type) if not isinstance(data[f.name], pa.Array)
-                      else data[f.name] for f in schema}, schema=schema)
+    table = pa.table(
+        {
+            f.name: pa.array(data[f.name], type=f.type)
+            if not isinstance(data[f.name], pa.Array)
+            else data[f.name]
+            for f in schema
+        },
+        schema=schema,
+    )
     order = np.lexsort((np.asarray(data["vehicle_id"]), data["time_s"]))
     return table.take(pa.array(order))
 
@@ -291,8 +329,11 @@ def _network_labels(task: Task, intersections) -> tuple[str, str]:
     legs = max((j.n_legs for j in intersections), default=0)
     kind = {3: "t", 4: "four_leg"}.get(legs, f"{legs}_leg")
     controls = {j.type for j in intersections}
-    control = "signalised" if "traffic_light" in controls else (
-        sorted(controls)[0] if len(controls) == 1 else "mixed")
+    control = (
+        "signalised"
+        if "traffic_light" in controls
+        else (sorted(controls)[0] if len(controls) == 1 else "mixed")
+    )
     return kind, control
 
 
@@ -300,9 +341,23 @@ def _write_shard(path: Path, table: pa.Table, rows_per_group: int) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
-        pq.write_table(table, tmp, compression="zstd", row_group_size=rows_per_group,
-                       use_dictionary=["split", "run_id", "scenario", "network", "junction_kind",
-                                       "control", "density", "vclass", "movement"])
+        pq.write_table(
+            table,
+            tmp,
+            compression="zstd",
+            row_group_size=rows_per_group,
+            use_dictionary=[
+                "split",
+                "run_id",
+                "scenario",
+                "network",
+                "junction_kind",
+                "control",
+                "density",
+                "vclass",
+                "movement",
+            ],
+        )
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -320,8 +375,10 @@ def sha256_of(path: Path) -> str:
 def shard_entry(task: Task, path: Path) -> dict:
     try:
         meta = pq.read_metadata(path)
-        labels = pq.read_table(path, columns=["movement", "lane_change_future", "stops_future",
-                                              "junction_kind", "control"])
+        labels = pq.read_table(
+            path,
+            columns=["movement", "lane_change_future", "stops_future", "junction_kind", "control"],
+        )
     except Exception as exc:
         raise ConfigError(f"{path}: corrupt or truncated shard ({exc})") from None
     info = task.spec
@@ -347,9 +404,15 @@ def shard_entry(task: Task, path: Path) -> dict:
 # The whole dataset
 
 
-def build_dataset(config: DatasetConfig, root: Path, *, name: str | None = None,
-                  overwrite: bool = False, workers: int | None = None,
-                  profile: str = "") -> dict:
+def build_dataset(
+    config: DatasetConfig,
+    root: Path,
+    *,
+    name: str | None = None,
+    overwrite: bool = False,
+    workers: int | None = None,
+    profile: str = "",
+) -> dict:
     """Build (or finish) the dataset in `root`; returns the manifest."""
     root = Path(root)
     resolved = {"dataset": to_dict(config), "profile": profile}
@@ -381,8 +444,12 @@ def build_dataset(config: DatasetConfig, root: Path, *, name: str | None = None,
         entries = _trim(entries, config, root, tasks)
     manifest = _manifest(root, name or root.name, config, resolved, entries)
     _atomic_json(root / "manifest.json", manifest)
-    log.info("dataset %s: %s samples in %.0f s", root, manifest["counts"]["split"],
-             time.perf_counter() - t0)
+    log.info(
+        "dataset %s: %s samples in %.0f s",
+        root,
+        manifest["counts"]["split"],
+        time.perf_counter() - t0,
+    )
     return manifest
 
 
@@ -423,19 +490,28 @@ def _trim(entries: list[dict], config: DatasetConfig, root: Path, tasks: list[Ta
             out += group
             continue
         keep = [g * limit // total for g in generated]
-        for i in sorted(range(len(group)), key=lambda i: -(generated[i] * limit % total))[: limit - sum(keep)]:
+        for i in sorted(range(len(group)), key=lambda i: -(generated[i] * limit % total))[
+            : limit - sum(keep)
+        ]:
             keep[i] += 1
         for entry, gen, n_keep in zip(group, generated, keep, strict=True):
             path = root / entry["path"]
             if entry["rows"] != n_keep:
                 table = pq.read_table(path)
                 if table.num_rows != gen:
-                    raise ConfigError(f"{path}: trimmed shard does not match its metadata; rebuild it")
-                rows = np.unique(np.floor(np.arange(n_keep) * gen / max(n_keep, 1)).astype(np.int64))
+                    raise ConfigError(
+                        f"{path}: trimmed shard does not match its metadata; rebuild it"
+                    )
+                rows = np.unique(
+                    np.floor(np.arange(n_keep) * gen / max(n_keep, 1)).astype(np.int64)
+                )
                 meta = dict(table.schema.metadata or {})
                 meta[b"rows_generated"] = str(gen).encode()
-                _write_shard(path, table.take(pa.array(rows)).replace_schema_metadata(meta),
-                             config.rows_per_group)
+                _write_shard(
+                    path,
+                    table.take(pa.array(rows)).replace_schema_metadata(meta),
+                    config.rows_per_group,
+                )
                 entry = shard_entry(by_task[entry["path"]], path)
             out.append(entry)
     return out
@@ -446,12 +522,16 @@ def _rows_generated(path: Path) -> int:
     return int(meta.get(b"rows_generated", pq.read_metadata(path).num_rows))
 
 
-def _manifest(root: Path, name: str, config: DatasetConfig, resolved: dict, entries: list[dict]) -> dict:
+def _manifest(
+    root: Path, name: str, config: DatasetConfig, resolved: dict, entries: list[dict]
+) -> dict:
     from sapi_sumo.sumo.binaries import sumo_version
 
     entries = sorted(entries, key=lambda e: (SPLITS.index(e["split"]), e["run_id"]))
-    counts: dict[str, Counter] = {k: Counter() for k in
-                                  ("split", "scenario", "density", "junction_kind", "control", "movement")}
+    counts: dict[str, Counter] = {
+        k: Counter()
+        for k in ("split", "scenario", "density", "junction_kind", "control", "movement")
+    }
     for e in entries:
         for key in ("split", "scenario", "density", "junction_kind", "control"):
             counts[key][e[key]] += e["rows"]
@@ -467,8 +547,12 @@ def _manifest(root: Path, name: str, config: DatasetConfig, resolved: dict, entr
         "metres_per_px": config.metres_per_px,
         "d_m": config.d_m,
         "config": resolved,
-        "versions": {"sapi_sumo": sapi_sumo.__version__, "sumo": sumo_version(),
-                     "pyarrow": pa.__version__, "numpy": np.__version__},
+        "versions": {
+            "sapi_sumo": sapi_sumo.__version__,
+            "sumo": sumo_version(),
+            "pyarrow": pa.__version__,
+            "numpy": np.__version__,
+        },
         "git_commit": _git_commit(),
         "seeds": {e["run_id"]: e["seed"] for e in entries},
         "counts": counts_out,
@@ -479,8 +563,13 @@ def _manifest(root: Path, name: str, config: DatasetConfig, resolved: dict, entr
 def _git_commit() -> str:
     """The package checkout's commit (or "unknown"); the same for every build of one commit."""
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent,
-                             capture_output=True, text=True, timeout=5)
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(__file__).parent,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
         return out.stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"

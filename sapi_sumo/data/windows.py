@@ -24,8 +24,15 @@ import numpy as np
 
 from sapi_sumo.data.schema import FUTURE_STEPS, HISTORY_STEPS, STEP_S, WINDOW_STEPS
 
-_MOVEMENT = {"l": "left", "L": "left", "s": "straight", "r": "right", "R": "right", "t": "u_turn",
-             "T": "u_turn"}
+_MOVEMENT = {
+    "l": "left",
+    "L": "left",
+    "s": "straight",
+    "r": "right",
+    "R": "right",
+    "t": "u_turn",
+    "T": "u_turn",
+}
 
 
 @dataclass(frozen=True)

@@ -175,8 +175,9 @@ class SAPI(TrajectoryModel):
         # Stride 2 in the plane: the first layer runs on a quarter of the pixels, which makes
         # the model about 4x cheaper (inference on a CPU) at the same parameter count; a
         # 1.2 m pixel pair still resolves a lane (3.5 m) and a car (4.6 x 1.8 m).
-        self.conv3d = nn.Conv3d(m, conv3d_channels, kernel_size=(depth, 3, 3), stride=(1, 2, 2),
-                                padding=(0, 1, 1))
+        self.conv3d = nn.Conv3d(
+            m, conv3d_channels, kernel_size=(depth, 3, 3), stride=(1, 2, 2), padding=(0, 1, 1)
+        )
         self.pool3d = nn.AvgPool3d(kernel_size=(1, 2, 2))
         self.conv2d = nn.Conv2d(conv3d_channels, conv2d_channels, 3, stride=1, padding=1)
         conv_h, conv_w = (h + 1) // 2 // 2, (w + 1) // 2 // 2  # conv3d stride 2, then the pool

@@ -18,18 +18,24 @@ def nav_deg_to_heading_rad(angle_deg: np.ndarray | float) -> np.ndarray:
 
 
 def front_bumper_to_centre(
-    x_m: np.ndarray | float, y_m: np.ndarray | float, heading_rad: np.ndarray | float,
+    x_m: np.ndarray | float,
+    y_m: np.ndarray | float,
+    heading_rad: np.ndarray | float,
     length_m: np.ndarray | float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Front-bumper middle -> vehicle centre: step back half a length along the heading."""
     half = 0.5 * np.asarray(length_m, dtype=np.float64)
     h = np.asarray(heading_rad, dtype=np.float64)
-    return (np.asarray(x_m, dtype=np.float64) - half * np.cos(h),
-            np.asarray(y_m, dtype=np.float64) - half * np.sin(h))
+    return (
+        np.asarray(x_m, dtype=np.float64) - half * np.cos(h),
+        np.asarray(y_m, dtype=np.float64) - half * np.sin(h),
+    )
 
 
 def sumo_pose_to_centre(
-    x_m: np.ndarray | float, y_m: np.ndarray | float, angle_deg: np.ndarray | float,
+    x_m: np.ndarray | float,
+    y_m: np.ndarray | float,
+    angle_deg: np.ndarray | float,
     length_m: np.ndarray | float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """SUMO (front-bumper x, y, navigational angle) -> (centre x, centre y, math heading)."""

@@ -34,8 +34,9 @@ class Flow:
     movement: str
 
 
-def shipped_flows(scenario: Scenario, net_path: Path, factor: float,
-                  junction_id: str | None = None) -> list[Flow]:
+def shipped_flows(
+    scenario: Scenario, net_path: Path, factor: float, junction_id: str | None = None
+) -> list[Flow]:
     """Flows for a scenario whose approaches name legs (W, E, ...) of one intersection."""
     intersections = find_intersections(net_path)
     if junction_id is not None:
@@ -62,16 +63,25 @@ def shipped_flows(scenario: Scenario, net_path: Path, factor: float,
                     f"{scenario.source}: approach.{approach.name}.turns.{movement}: "
                     f"the network has no {movement} movement from leg {approach.name}"
                 )
-            sink = next((lg.sink_edge for lg in legs.values() if lg.exit_edge == exit_edge), exit_edge)
+            sink = next(
+                (lg.sink_edge for lg in legs.values() if lg.exit_edge == exit_edge), exit_edge
+            )
             flows.append(
-                Flow(f"{approach.name}_{movement}", leg.source_edge, sink,
-                     approach.vehicles_per_hour * share * factor, approach.name, movement)
+                Flow(
+                    f"{approach.name}_{movement}",
+                    leg.source_edge,
+                    sink,
+                    approach.vehicles_per_hour * share * factor,
+                    approach.name,
+                    movement,
+                )
             )
     return flows
 
 
-def generic_flows(net_path: Path, vehicles_per_hour: float, seed: int,
-                  sinks_per_source: int = 3) -> list[Flow]:
+def generic_flows(
+    net_path: Path, vehicles_per_hour: float, seed: int, sinks_per_source: int = 3
+) -> list[Flow]:
     """Flows for any network: fringe sources to reachable fringe sinks through intersections."""
     net = read_net(net_path)
     intersections: list[Intersection] = find_intersections(net_path)
@@ -95,8 +105,16 @@ def generic_flows(net_path: Path, vehicles_per_hour: float, seed: int,
             if len(chosen) == sinks_per_source:
                 break
         for sink in chosen:
-            flows.append(Flow(f"{source.getID()}__{sink.getID()}", source.getID(), sink.getID(),
-                              vehicles_per_hour / len(chosen), source.getID(), "any"))
+            flows.append(
+                Flow(
+                    f"{source.getID()}__{sink.getID()}",
+                    source.getID(),
+                    sink.getID(),
+                    vehicles_per_hour / len(chosen),
+                    source.getID(),
+                    "any",
+                )
+            )
     if not flows:
         raise ConfigError(f"{net_path}: no source edge reaches a sink edge")
     return flows
@@ -114,8 +132,11 @@ def _has_real_outgoing(edge) -> bool:
 
 def write_routes(path: Path, scenario: Scenario, flows: list[Flow], end_s: float) -> None:
     """Write the vehicle-type mix and the flows as a SUMO route file."""
-    lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>",
-             '    <vTypeDistribution id="mix">']
+    lines = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        "<routes>",
+        '    <vTypeDistribution id="mix">',
+    ]
     for v in scenario.vehicles:
         lines.append(
             f'        <vType id={quoteattr(v.name)} vClass="{v.vclass}" probability="{v.share:g}" '

@@ -63,9 +63,7 @@ def network_names() -> list[str]:
 def network_info(name: str) -> NetworkInfo:
     path = NETWORKS_DIR / name / "network.toml"
     if not path.is_file():
-        raise ConfigError(
-            f"{path}: unknown network {name!r} (known: {', '.join(network_names())})"
-        )
+        raise ConfigError(f"{path}: unknown network {name!r} (known: {', '.join(network_names())})")
     data = load_toml(path)
     return NetworkInfo(
         name=name,
@@ -81,7 +79,11 @@ def network_info(name: str) -> NetworkInfo:
 
 def _sources(name: str) -> list[Path]:
     folder = NETWORKS_DIR / name
-    return [folder / f"{name}{suffix}" for suffix in _SOURCE_SUFFIXES if (folder / f"{name}{suffix}").is_file()]
+    return [
+        folder / f"{name}{suffix}"
+        for suffix in _SOURCE_SUFFIXES
+        if (folder / f"{name}{suffix}").is_file()
+    ]
 
 
 def _sources_digest(sources: list[Path]) -> str:
@@ -104,14 +106,18 @@ def build_network(name: str, *, force: bool = False) -> Path:
         return out
     args = [binary("netconvert")]
     for path in sources:
-        args += [_SOURCE_SUFFIXES[path.name[len(name):]], str(path)]
+        args += [_SOURCE_SUFFIXES[path.name[len(name) :]], str(path)]
     fd, tmp = tempfile.mkstemp(suffix=".net.xml", dir=out.parent)
     os.close(fd)
     try:
-        proc = subprocess.run(args + ["-o", tmp, *NETCONVERT_OPTIONS], capture_output=True, text=True)
+        proc = subprocess.run(
+            args + ["-o", tmp, *NETCONVERT_OPTIONS], capture_output=True, text=True
+        )
         if proc.returncode != 0:
             first = (proc.stderr or proc.stdout).strip().splitlines()
-            raise ConfigError(f"{sources[0].parent}: netconvert failed: {first[0] if first else '?'}")
+            raise ConfigError(
+                f"{sources[0].parent}: netconvert failed: {first[0] if first else '?'}"
+            )
         data = Path(tmp).read_bytes()
         Path(tmp).write_bytes(_HEADER.sub(b"", data, count=1))
         os.replace(tmp, out)
@@ -141,7 +147,9 @@ def check_net_file(path: Path) -> None:
         raise
     except Exception as exc:  # sumolib raises SAX errors, KeyErrors, ... on broken files
         text = str(exc).strip().splitlines()
-        raise ConfigError(f"{path}: not a valid SUMO network ({text[0] if text else type(exc).__name__})") from None
+        raise ConfigError(
+            f"{path}: not a valid SUMO network ({text[0] if text else type(exc).__name__})"
+        ) from None
 
 
 @lru_cache(maxsize=8)
@@ -185,7 +193,14 @@ class Intersection:
     legs: tuple[Leg, ...]
 
 
-_DIR_TO_MOVEMENT = {"l": "left", "L": "left", "s": "straight", "r": "right", "R": "right", "t": "u_turn"}
+_DIR_TO_MOVEMENT = {
+    "l": "left",
+    "L": "left",
+    "s": "straight",
+    "r": "right",
+    "R": "right",
+    "t": "u_turn",
+}
 _COMPASS = ("E", "NE", "N", "NW", "W", "SW", "S", "SE")
 
 
@@ -299,9 +314,12 @@ def _walk(edge, upstream: bool, max_edges: int = 50):
         # Never take a way that points back along the edge we came by (a U-turn onto the
         # other carriageway, which at a fringe node would walk around the leg).
         ways = [
-            e for e in pool
-            if not e.isSpecial() and e is not edge
-            and abs((_bearing(e, node) - here + math.pi) % (2 * math.pi) - math.pi) > math.radians(35)
+            e
+            for e in pool
+            if not e.isSpecial()
+            and e is not edge
+            and abs((_bearing(e, node) - here + math.pi) % (2 * math.pi) - math.pi)
+            > math.radians(35)
         ]
         if len(ways) != 1:
             return edge
@@ -332,6 +350,13 @@ def lane_shapes(net_path: Path) -> list[LaneShape]:
     out = []
     for edge in net.getEdges(withInternal=True):
         for lane in edge.getLanes():
-            out.append(LaneShape(lane.getID(), tuple(map(tuple, lane.getShape())), lane.getWidth(),
-                                 edge.isSpecial(), lane.getID() in banned))
+            out.append(
+                LaneShape(
+                    lane.getID(),
+                    tuple(map(tuple, lane.getShape())),
+                    lane.getWidth(),
+                    edge.isSpecial(),
+                    lane.getID() in banned,
+                )
+            )
     return out

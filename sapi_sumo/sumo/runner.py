@@ -54,8 +54,12 @@ TRACK_SCHEMA = pa.schema(
         ("edge_id", pa.string()),
     ]
 )
-SIGNAL_SCHEMA = pa.schema([("time_s", pa.float64()), ("tls_id", pa.string()), ("state", pa.string())])
-EVENT_SCHEMA = pa.schema([("time_s", pa.float64()), ("vehicle_id", pa.string()), ("kind", pa.string())])
+SIGNAL_SCHEMA = pa.schema(
+    [("time_s", pa.float64()), ("tls_id", pa.string()), ("state", pa.string())]
+)
+EVENT_SCHEMA = pa.schema(
+    [("time_s", pa.float64()), ("vehicle_id", pa.string()), ("kind", pa.string())]
+)
 
 
 @dataclass(frozen=True)
@@ -94,17 +98,29 @@ class RunResult:
 def sumo_options(spec: RunSpec, net_path: Path, routes_path: Path) -> list[str]:
     s = spec.scenario
     return [
-        "-n", str(net_path), "-r", str(routes_path),
-        "--step-length", f"{s.step_length_s:g}",
-        "--seed", str(spec.seed),
+        "-n",
+        str(net_path),
+        "-r",
+        str(routes_path),
+        "--step-length",
+        f"{s.step_length_s:g}",
+        "--seed",
+        str(spec.seed),
         # lane changes take time instead of a one-step jump of a full lane width
-        "--lanechange.duration", f"{s.lanechange_duration_s:g}",
-        "--time-to-teleport", f"{s.time_to_teleport_s:g}",
-        "--collision.action", "warn",
-        "--collision.check-junctions", "true",
-        "--no-step-log", "true",
-        "--no-warnings", "true",
-        "--duration-log.disable", "true",
+        "--lanechange.duration",
+        f"{s.lanechange_duration_s:g}",
+        "--time-to-teleport",
+        f"{s.time_to_teleport_s:g}",
+        "--collision.action",
+        "warn",
+        "--collision.check-junctions",
+        "true",
+        "--no-step-log",
+        "true",
+        "--no-warnings",
+        "true",
+        "--duration-log.disable",
+        "true",
     ]
 
 
@@ -134,8 +150,14 @@ def run_simulation(spec: RunSpec, *, record: bool = True, overwrite: bool = Fals
         t0 = time.perf_counter()
         rec = _simulate(spec.scenario, options, record)
         wall_s = time.perf_counter() - t0
-        result = RunResult(spec.run_id, spec.out_dir if record else None, wall_s,
-                           rec.vehicle_steps, len(rec.teleports), len(rec.collisions))
+        result = RunResult(
+            spec.run_id,
+            spec.out_dir if record else None,
+            wall_s,
+            rec.vehicle_steps,
+            len(rec.teleports),
+            len(rec.collisions),
+        )
         if not record:
             return result
         meta = {
@@ -183,23 +205,34 @@ class _Recording:
     def tracks_table(self) -> pa.Table:
         c = self.cols
         x, y, heading = sumo_pose_to_centre(
-            np.asarray(c["x_m"]), np.asarray(c["y_m"]), np.asarray(c["heading_rad"]),
+            np.asarray(c["x_m"]),
+            np.asarray(c["y_m"]),
+            np.asarray(c["heading_rad"]),
             np.asarray(c["length_m"]),
         )
         arrays = dict(c, x_m=x, y_m=y, heading_rad=heading)
-        return pa.table({name: pa.array(arrays[name], type=TRACK_SCHEMA.field(name).type)
-                         for name in TRACK_SCHEMA.names}, schema=TRACK_SCHEMA)
+        return pa.table(
+            {
+                name: pa.array(arrays[name], type=TRACK_SCHEMA.field(name).type)
+                for name in TRACK_SCHEMA.names
+            },
+            schema=TRACK_SCHEMA,
+        )
 
     def signals_table(self) -> pa.Table:
         t, i, s = zip(*self.signals, strict=True) if self.signals else ((), (), ())
-        return pa.table({"time_s": list(t), "tls_id": list(i), "state": list(s)}, schema=SIGNAL_SCHEMA)
+        return pa.table(
+            {"time_s": list(t), "tls_id": list(i), "state": list(s)}, schema=SIGNAL_SCHEMA
+        )
 
     def events_table(self) -> pa.Table:
         rows = [(t, v, "teleport") for t, v in self.teleports]
         rows += [(t, v, "collision") for t, v in self.collisions]
         rows.sort()
         t, v, k = zip(*rows, strict=True) if rows else ((), (), ())
-        return pa.table({"time_s": list(t), "vehicle_id": list(v), "kind": list(k)}, schema=EVENT_SCHEMA)
+        return pa.table(
+            {"time_s": list(t), "vehicle_id": list(v), "kind": list(k)}, schema=EVENT_SCHEMA
+        )
 
 
 def _simulate(scenario: Scenario, options: list[str], record: bool) -> _Recording:
@@ -232,8 +265,12 @@ def _simulate(scenario: Scenario, options: list[str], record: bool) -> _Recordin
             for vid in ids:
                 info = static.get(vid)
                 if info is None:
-                    info = static[vid] = (veh.getLength(vid), veh.getWidth(vid),
-                                          veh.getVehicleClass(vid), veh.getTypeID(vid))
+                    info = static[vid] = (
+                        veh.getLength(vid),
+                        veh.getWidth(vid),
+                        veh.getVehicleClass(vid),
+                        veh.getTypeID(vid),
+                    )
                 x, y = veh.getPosition(vid)
                 c["time_s"].append(now)
                 c["vehicle_id"].append(vid)
@@ -261,8 +298,13 @@ def _run_in_worker(spec: RunSpec, overwrite: bool) -> RunResult:
     return run_simulation(spec, overwrite=overwrite)
 
 
-def run_many(specs: Iterable[RunSpec], workers: int | None = None, *, overwrite: bool = False,
-             on_done: Callable[[RunResult], None] | None = None) -> list[RunResult]:
+def run_many(
+    specs: Iterable[RunSpec],
+    workers: int | None = None,
+    *,
+    overwrite: bool = False,
+    on_done: Callable[[RunResult], None] | None = None,
+) -> list[RunResult]:
     """Run simulations in parallel, one fresh process per run (libsumo: one per process)."""
     specs = list(specs)
     workers = max(1, min(workers or os.cpu_count() or 1, len(specs) or 1))
