@@ -11,10 +11,14 @@ from sapi_sumo.config import load_profile, replace
 log = logging.getLogger(__name__)
 
 
-def _config(args: argparse.Namespace):
+def _config(args: argparse.Namespace, model: str):
+    """(profile, TrainConfig, model kwargs) for `model`: the profile's [train] table with the
+    model's own [per_model.<model>] keys on top (e.g. a lower lr for a baseline)."""
     from sapi_sumo.train import train_config_from_profile
 
     profile = load_profile(args.profile, args.overrides)
+    per_model = profile.get("per_model", {}).get(model, {})
+    profile = {**profile, "train": {**profile.get("train", {}), **per_model}}
     config, model_kwargs = train_config_from_profile(profile)
     if args.device:
         config = replace(config, device=args.device)
@@ -30,7 +34,7 @@ def _data(args: argparse.Namespace) -> Path:
 def main(args: argparse.Namespace) -> int:
     from sapi_sumo.train import train
 
-    profile, config, model_kwargs = _config(args)
+    profile, config, model_kwargs = _config(args, args.model)
     run = args.run or Path("runs") / f"{args.model}-{Path(args.profile).stem}"
     summary = train(
         _data(args),
@@ -50,9 +54,9 @@ def train_all(args: argparse.Namespace) -> int:
     from sapi_sumo.models.registry import model_names
     from sapi_sumo.train import train
 
-    profile, config, model_kwargs = _config(args)
     root = args.runs_root
     for name in args.models or model_names():
+        profile, config, model_kwargs = _config(args, name)
         run = root / f"{name}-{Path(args.profile).stem}"
         kwargs = model_kwargs if name.startswith("sapi") else {}
         log.info("training %s -> %s", name, run)
