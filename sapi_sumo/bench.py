@@ -133,12 +133,16 @@ def bench_dataset(work: Path) -> dict[str, str]:
     n = manifest["counts"]["total"]
     shard_bytes = sum(s["bytes"] for s in manifest["shards"])
 
+    threads = torch.get_num_threads()
     torch.set_num_threads(1)
-    info = open_dataset(work / "data")
-    loader = make_loader(info, "train", 256, shuffle=True, seed=0, workers=0)
-    t1 = time.perf_counter()
-    seen = sum(len(batch["history"]) for batch in loader)
-    read_s = time.perf_counter() - t1
+    try:
+        info = open_dataset(work / "data")
+        loader = make_loader(info, "train", 256, shuffle=True, seed=0, workers=0)
+        t1 = time.perf_counter()
+        seen = sum(len(batch["history"]) for batch in loader)
+        read_s = time.perf_counter() - t1
+    finally:
+        torch.set_num_threads(threads)
     paper_n = 77_876 + 25_962 + 25_962
     return {
         "samples (default profile)": f"{n}",
