@@ -201,22 +201,25 @@ class SAPI(TrajectoryModel):
         self.output = nn.Linear(decoder_hidden[1], n * 2)
         self.relu = nn.ReLU()
 
-    def _conv3d(self, raster: torch.Tensor) -> torch.Tensor:
-        """self.conv3d on the uint8 raster (B, m, D, H, W) / 255 -> (B, C3, 1, H', W').
+    def _scene_maps(self, raster: torch.Tensor) -> torch.Tensor:
+        """Conv3d -> ReLU -> AvgPool3d -> squeeze -> Conv2d -> ReLU on the uint8 raster / 255.
 
-        The kernel's depth equals the input's depth D, so the 3-D convolution is exactly a 2-D
-        one over m*D channels; on CPU it runs as that, channels-last (converted while still
-        uint8), about twice as fast with identical results.
+        (B, m, D, H, W) uint8 -> (B, C2, H/4, W/4). The Conv3d kernel's depth equals the input's
+        depth D, so on CPU it runs as the identical 2-D convolution over m*D channels, in
+        channels-last layout (converted while still uint8), with the 1/255 folded into its
+        weights and the depth-1 pooling as a 2-D pooling: same function, about 3x faster.
         """
         conv = self.conv3d
         if raster.device.type != "cpu":
-            return conv(raster.float().mul_(1.0 / 255.0))
+            x = self.relu(conv(raster.float().mul_(1.0 / 255.0)))  # (B, C3, 1, H/2, W/2)
+            x = self.pool3d(x).squeeze(2)  # (B, C3, H/4, W/4)
+            return self.relu(self.conv2d(x))
         b, m, d, h, w = raster.shape
         x = raster.reshape(b, m * d, h, w).contiguous(memory_format=torch.channels_last)
-        x = x.float().mul_(1.0 / 255.0)  # (B, m*D, H, W), channels-last
-        weight = conv.weight.reshape(conv.out_channels, m * d, *conv.kernel_size[1:])
-        y = F.conv2d(x, weight, conv.bias, stride=conv.stride[1:], padding=conv.padding[1:])
-        return y.contiguous().unsqueeze(2)
+        weight = conv.weight.reshape(conv.out_channels, m * d, *conv.kernel_size[1:]) / 255.0
+        x = F.conv2d(x.float(), weight, conv.bias, stride=conv.stride[1:], padding=conv.padding[1:])
+        x = F.avg_pool2d(self.relu(x), kernel_size=self.pool3d.kernel_size[1:])  # (B, C3, H/4, W/4)
+        return self.relu(self.conv2d(x)).contiguous()  # (B, C2, H/4, W/4)
 
     def forward(self, raster: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
         self.check_inputs(raster, history)
@@ -226,10 +229,7 @@ class SAPI(TrajectoryModel):
         if len(self._channels) < raster.shape[2]:  # ablations: a slice, no gather copy
             c = self._channels[0]
             raster = raster[:, :, c : c + 1]
-        x = self.relu(self._conv3d(raster))  # (B, C3, 1, H/2, W/2), input scaled to [0, 1]
-        x = self.pool3d(x)  # (B, C3, 1, H/4, W/4)
-        x = x.squeeze(2)  # (B, C3, H/4, W/4)
-        x = self.relu(self.conv2d(x))  # (B, C2, H/4, W/4)
+        x = self._scene_maps(raster)  # (B, C2, H/4, W/4): Conv3d, AvgPool3d, squeeze, Conv2d
         x = self.relu(self.scene_fc1(x.flatten(1)))  # (B, scene_hidden)
         t1 = self.scene_fc2(x).view(b, m, 3)  # (B, m, 3)
 
