@@ -474,14 +474,7 @@ def evaluate_runs(
     order = sorted(range(len(entries)), key=lambda i: _sort_key(entries[i]))
     entries = [entries[i] for i in order]
     results: dict[str, Any] = {
-        "dataset": {
-            "name": dataset.name,
-            "path": str(dataset.root.resolve()),
-            "manifest_sha256": dataset.manifest_sha256(),
-            "raster_shape": list(dataset.raster_shape),
-            "metres_per_px": dataset.metres_per_px,
-            "samples": dataset.split_rows(split),
-        },
+        "dataset": {**dataset.describe(), "samples": dataset.split_rows(split)},
         "split": split,
         "device": str(dev),
         "run_dirs": [str(p) for p in paths],

@@ -243,13 +243,7 @@ def _resolved_config(
         {
             "model": model.config,
             "train": config,
-            "dataset": {
-                "name": dataset.name,
-                "path": str(dataset.root.resolve()),
-                "manifest_sha256": dataset.manifest_sha256(),
-                "raster_shape": list(dataset.raster_shape),
-                "metres_per_px": dataset.metres_per_px,
-            },
+            "dataset": dataset.describe(),
             "profile_source": profile_source,
             "package_version": __version__,
             "torch_version": str(torch.__version__),

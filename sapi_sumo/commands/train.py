@@ -31,45 +31,40 @@ def _data(args: argparse.Namespace) -> Path:
     return args.data or Path("data") / Path(args.profile).stem
 
 
-def main(args: argparse.Namespace) -> int:
+def _train_one(args: argparse.Namespace, name: str, run: Path) -> dict:
+    """Train model `name` into `run` with the profile's settings for that model.
+
+    The profile's [model] table holds SAPI widths, so only the SAPI family receives it.
+    """
     from sapi_sumo.train import train
 
-    profile, config, model_kwargs = _config(args, args.model)
-    run = args.run or Path("runs") / f"{args.model}-{Path(args.profile).stem}"
-    summary = train(
+    profile, config, model_kwargs = _config(args, name)
+    log.info("training %s -> %s", name, run)
+    return train(
         _data(args),
         run,
-        args.model,
+        name,
         config,
-        model_kwargs=model_kwargs,
+        model_kwargs=model_kwargs if name.startswith("sapi") else {},
         resume=args.resume,
         overwrite=args.overwrite,
         profile_source=profile.get("_source"),
     )
+
+
+def main(args: argparse.Namespace) -> int:
+    run = args.run or Path("runs") / f"{args.model}-{Path(args.profile).stem}"
+    summary = _train_one(args, args.model, run)
     print(f"run: {summary['run_dir']}  (best val 6 s ADE {summary.get('best_val_ade_6s')})")
     return 0
 
 
 def train_all(args: argparse.Namespace) -> int:
     from sapi_sumo.models.registry import model_names
-    from sapi_sumo.train import train
 
-    root = args.runs_root
     for name in args.models or model_names():
-        profile, config, model_kwargs = _config(args, name)
-        run = root / f"{name}-{Path(args.profile).stem}"
-        kwargs = model_kwargs if name.startswith("sapi") else {}
-        log.info("training %s -> %s", name, run)
-        train(
-            _data(args),
-            run,
-            name,
-            config,
-            model_kwargs=kwargs,
-            resume=args.resume,
-            overwrite=args.overwrite,
-            profile_source=profile.get("_source"),
-        )
+        run = args.runs_root / f"{name}-{Path(args.profile).stem}"
+        _train_one(args, name, run)
         print(f"run: {run}")
     return 0
 

@@ -80,6 +80,16 @@ class DatasetInfo:
     def manifest_sha256(self) -> str:
         return hashlib.sha256((self.root / "manifest.json").read_bytes()).hexdigest()
 
+    def describe(self) -> dict:
+        """What run folders and reports record about the dataset they used."""
+        return {
+            "name": self.name,
+            "path": str(self.root.resolve()),
+            "manifest_sha256": self.manifest_sha256(),
+            "raster_shape": list(self.raster_shape),
+            "metres_per_px": self.metres_per_px,
+        }
+
 
 def open_dataset(path: str | Path, *, verify_hashes: bool = False) -> DatasetInfo:
     """Read `path/manifest.json` and check that every listed shard exists.

@@ -23,16 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sapi_sumo.data.schema import FUTURE_STEPS, HISTORY_STEPS, STEP_S, WINDOW_STEPS
-
-_MOVEMENT = {
-    "l": "left",
-    "L": "left",
-    "s": "straight",
-    "r": "right",
-    "R": "right",
-    "t": "u_turn",
-    "T": "u_turn",
-}
+from sapi_sumo.sumo.networks import DIRECTION_TO_MOVEMENT
 
 
 @dataclass(frozen=True)
@@ -86,7 +77,9 @@ def find_windows(
 
     # movement per record: direction of the next intersection-internal lane (backward fill),
     # falling back to the previous one; "none" when the vehicle never crosses a junction
-    record_dir = np.array([_MOVEMENT.get(internal_direction.get(ln, ""), "") for ln in lane])
+    record_dir = np.array(
+        [DIRECTION_TO_MOVEMENT.get(internal_direction.get(ln, ""), "") for ln in lane]
+    )
     next_dir = _fill(record_dir, vid_sorted, reverse=True)
     prev_dir = _fill(record_dir, vid_sorted, reverse=False)
     movement_at = np.where(next_dir != "", next_dir, np.where(prev_dir != "", prev_dir, "none"))

@@ -193,7 +193,8 @@ class Intersection:
     legs: tuple[Leg, ...]
 
 
-_DIR_TO_MOVEMENT = {
+# SUMO connection `dir` -> movement label (also used to label dataset samples)
+DIRECTION_TO_MOVEMENT = {
     "l": "left",
     "L": "left",
     "s": "straight",
@@ -206,7 +207,7 @@ _COMPASS = ("E", "NE", "N", "NW", "W", "SW", "S", "SE")
 
 def movement_of_direction(direction: str) -> str:
     """SUMO connection `dir` (s, l, L, r, R, t) -> movement label."""
-    return _DIR_TO_MOVEMENT.get(direction, "straight")
+    return DIRECTION_TO_MOVEMENT.get(direction, "straight")
 
 
 def _compass(dx: float, dy: float, four: bool) -> str:
