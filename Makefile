@@ -17,13 +17,15 @@ RUN      ?= runs/$(MODEL)-$(PROFILE)
 RUNS     ?= runs/*
 REPORT   ?=
 WORKERS  ?=
+OVERWRITE ?=
 
 comma := ,
 density_args  = $(foreach d,$(subst $(comma), ,$(DENSITY)),--density $(d))
 scenario_args = $(if $(NET),--net $(NET),$(foreach s,$(subst $(comma), ,$(SCENARIO)),--scenario $(s)))
 worker_args   = $(if $(WORKERS),--workers $(WORKERS))
+overwrite_arg = $(if $(OVERWRITE),--overwrite)
 
-.PHONY: setup networks simulate dataset dataset-stats train train-all eval demo test lint bench clean
+.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval demo test lint bench clean
 
 setup: $(VENV)/.installed
 
@@ -41,10 +43,13 @@ simulate: setup
 	$(PY) -m sapi_sumo simulate $(scenario_args) $(density_args) $(worker_args)
 
 dataset: setup
-	$(PY) -m sapi_sumo dataset --profile $(PROFILE) --data $(DATA) $(density_args) $(if $(NET),--net $(NET)) $(worker_args)
+	$(PY) -m sapi_sumo dataset --profile $(PROFILE) --data $(DATA) $(density_args) $(if $(NET),--net $(NET)) $(worker_args) $(overwrite_arg)
 
 dataset-stats: setup
 	$(PY) -m sapi_sumo dataset-stats --data $(DATA)
+
+verify: setup
+	$(PY) -m sapi_sumo verify --data $(DATA)
 
 train: setup
 	$(PY) -m sapi_sumo train --model $(MODEL) --profile $(PROFILE) --data $(DATA) --run $(RUN)
@@ -53,14 +58,14 @@ train-all: setup
 	$(PY) -m sapi_sumo train-all --profile $(PROFILE) --data $(DATA)
 
 eval: setup
-	$(PY) -m sapi_sumo eval --data $(DATA) --runs '$(RUNS)' $(if $(REPORT),--report $(REPORT))
+	$(PY) -m sapi_sumo eval --data $(DATA) --runs '$(RUNS)' $(if $(REPORT),--report $(REPORT)) $(overwrite_arg)
 
 # The whole chain at a small size: networks, dataset, SAPI + constant velocity, report.
 demo: setup
 	$(PY) -m sapi_sumo networks --png
 	$(PY) -m sapi_sumo dataset --profile demo --data data/demo
 	$(PY) -m sapi_sumo train-all sapi constant_velocity --profile demo --data data/demo --runs-root runs/demo
-	$(PY) -m sapi_sumo eval --data data/demo --runs 'runs/demo/*' --report reports/demo
+	$(PY) -m sapi_sumo eval --data data/demo --runs 'runs/demo/*' --report reports/demo --overwrite
 
 test: setup
 	$(PY) -m ruff check sapi_sumo tests
@@ -73,5 +78,5 @@ lint: setup
 bench: setup
 	$(PY) -m sapi_sumo bench
 
-clean:
-	rm -rf tracks data runs reports networks/*/*.net.xml networks/*/*.sha256
+clean: setup
+	$(PY) -m sapi_sumo clean

@@ -27,7 +27,31 @@ VEHICLE_CLASSES = ("passenger", "delivery", "truck", "bus", "motorcycle", "coach
 
 
 class ConfigError(ValueError):
-    """A bad configuration value. The message names the file and the key."""
+    """Bad input from the user: a configuration value, a file, a folder. The message is one
+    line and names the file and the key; the CLI prints it and exits with status 2."""
+
+
+class FieldError(ValueError):
+    """A bad field of a config dataclass, raised by its `__post_init__`;
+    `dataclass_from_table` turns it into a ConfigError naming the file and `section.key`."""
+
+    def __init__(self, key: str, value: Any, problem: str) -> None:
+        super().__init__(f"{key}: {value!r} {problem}")
+        self.key, self.value, self.problem = key, value, problem
+
+
+def require(ok: bool, key: str, value: Any, problem: str) -> None:
+    """Raise FieldError(key, value, problem) unless `ok`."""
+    if not ok:
+        raise FieldError(key, value, problem)
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM while a command works; the message says what was kept."""
+
+
+class Terminated(Interrupted):
+    """SIGTERM (what `timeout`, Docker and Slurm send), handled like Ctrl-C."""
 
 
 def _err(source: str | Path, key: str, problem: str) -> ConfigError:
@@ -317,9 +341,17 @@ def load_profile(name_or_path: str | Path, overrides: list[str] | tuple[str, ...
                 f"{path}: unknown profile {str(name_or_path)!r} (known: {', '.join(profile_names())})"
             )
     data = load_toml(path)
+    for section, table in data.items():
+        if section not in PROFILE_SECTIONS or not isinstance(table, dict):
+            raise ConfigError(
+                f"{path}: {section}: unknown section (sections: {', '.join(PROFILE_SECTIONS)})"
+            )
     apply_overrides(data, overrides, str(path))
     data["_source"] = str(path)
     return data
+
+
+PROFILE_SECTIONS = ("dataset", "train", "model", "per_model")
 
 
 def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...], source: str) -> dict:
@@ -334,11 +366,17 @@ def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...], source: 
         except tomllib.TOMLDecodeError:
             value = text
         *parents, leaf = key.split(".")
+        if not parents or parents[0] not in PROFILE_SECTIONS:
+            raise ConfigError(
+                f"{source}: override {key}: unknown section {key.split('.')[0]!r} "
+                f"(sections: {', '.join(PROFILE_SECTIONS)})"
+            )
         node = data
         for part in parents:
-            if not isinstance(node.get(part), dict):
-                raise ConfigError(f"{source}: override {key}: no section {part!r}")
-            node = node[part]
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"{source}: override {key}: {part!r} is not a section")
+            node = child
         # A key the file leaves at its default may be set too; the stage's dataclass then
         # rejects keys it does not know, naming the file and the key.
         node[leaf] = value
@@ -362,6 +400,8 @@ def dataclass_from_table(cls: type, table: Mapping[str, Any], source: str, secti
         if isinstance(default, int | float) and not isinstance(default, bool):
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise _err(source, f"{section}.{key}", f"{value!r} is not a number")
+            if not math.isfinite(value):
+                raise _err(source, f"{section}.{key}", f"{value!r} is not a finite number")
             if (
                 isinstance(default, int)
                 and not isinstance(default, bool)
@@ -375,6 +415,8 @@ def dataclass_from_table(cls: type, table: Mapping[str, Any], source: str, secti
         kwargs[key] = value
     try:
         return cls(**kwargs)
+    except FieldError as exc:
+        raise _err(source, f"{section}.{exc.key}", f"{exc.value!r} {exc.problem}") from None
     except (TypeError, ValueError) as exc:
         raise _err(source, section, str(exc)) from None
 
@@ -400,6 +442,10 @@ def to_dict(obj: Any) -> Any:
 __all__ = [
     "Approach",
     "ConfigError",
+    "FieldError",
+    "Interrupted",
+    "Terminated",
+    "require",
     "Scenario",
     "VehicleType",
     "apply_overrides",

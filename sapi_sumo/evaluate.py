@@ -7,8 +7,9 @@ A run folder is one model (train.py's layout); its checkpoint_best.pt is evaluat
 dataset may differ from the one the run was trained on (another density or network), as long
 as its rasters have the same size and resolution.
 
-Report folder (written into a temporary sibling, then swapped in whole with os.replace, so
-an error midway leaves either the old report or none, never a half one):
+Report folder (written into a staging folder inside it, then renamed into place, so an
+error midway leaves the old report untouched; an existing report is replaced only with
+`overwrite`):
     results.json              per model: paper metrics, per-step errors, breakdowns, eval rate
     results.md                the paper-style table, breakdown tables, the paper's Table I
     predictions/<label>.npz   pred (N,15,2), gt (N,15,2), sample_id (N,): the table's source
@@ -23,7 +24,6 @@ import logging
 import math
 import os
 import shutil
-import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -38,6 +38,17 @@ from sapi_sumo.checkpoint import model_from_checkpoint
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.reader import DatasetInfo, make_loader, open_dataset, read_split_table
 from sapi_sumo.data.schema import FUTURE_STEPS, STEP_S
+from sapi_sumo.io import (
+    LOCK,
+    MARKER,
+    FolderClaim,
+    FolderKind,
+    check_writable_folder,
+    claim_folder,
+    read_json,
+    refuse_foreign,
+    temp_path,
+)
 from sapi_sumo.metrics import METRIC_KEYS, breakdown, paper_metrics, per_step_errors
 from sapi_sumo.plots import line_chart, save_png
 from sapi_sumo.report import (
@@ -162,12 +173,22 @@ def predict_split(
     if not checkpoint.is_file():
         raise ConfigError(f"{checkpoint}: checkpoint not found (is {run_dir} a finished run?)")
     _check_resolution(run_dir, info)
+    expected = _run_config(run_dir).get("model", {}).get("name")
+    if expected is None:
+        raise ConfigError(f"{run_dir / 'config.json'}: not a run folder (no model in config.json)")
     dev = resolve_device(device) if isinstance(device, str) else torch.device(device)
     model = model_from_checkpoint(
-        checkpoint, expected_raster_shape=info.raster_shape, map_location="cpu"
+        checkpoint,
+        expected_model=expected,
+        expected_raster_shape=info.raster_shape,
+        map_location="cpu",
     ).to(dev)
     name = str(model.config["name"])
     rows = info.split_rows(split)
+    if rows == 0:
+        raise ConfigError(
+            f"{info.root / 'manifest.json'}: split {split!r} has no samples; nothing to evaluate"
+        )
     pred = np.full((rows, FUTURE_STEPS, 2), np.nan, np.float32)
     gt = np.full((rows, FUTURE_STEPS, 2), np.nan, np.float32)
     history = np.zeros((rows, model.history_steps, 2), np.float32)
@@ -420,15 +441,37 @@ def _write_renders(
 # The report folder
 
 
-def _swap_in(tmp: Path, target: Path) -> None:
-    """Replace `target` (a folder or nothing) by `tmp` with renames only."""
-    old = None
-    if target.exists():
-        old = target.with_name(f".{target.name}.old-{os.getpid()}")
-        os.replace(target, old)
-    os.replace(tmp, target)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+def _is_legacy_report(path: Path) -> bool:
+    results = read_json(path / "results.json")
+    return isinstance(results, dict) and {"models", "metric_keys"} <= set(results)
+
+
+REPORT_FOLDER = FolderKind(
+    "report",
+    (
+        "results.json",
+        "results.md",
+        "error_vs_step.png",
+        "render_*.png",
+        "predictions/*.npz",
+    ),
+    _is_legacy_report,
+)
+
+
+def _replace_report(claim: FolderClaim, staging: Path) -> None:
+    """Swap the staged report in: delete the old report's files, rename the new ones in."""
+    target = claim.path
+    for entry in sorted(target.iterdir()):
+        if entry.name in (MARKER, LOCK, staging.name):
+            continue
+        if entry.is_dir():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
+    for entry in sorted(staging.iterdir()):
+        os.replace(entry, target / entry.name)
+    staging.rmdir()
 
 
 def evaluate_runs(
@@ -440,10 +483,12 @@ def evaluate_runs(
     *,
     batch_size: int = 256,
     renders: bool = True,
+    overwrite: bool = False,
 ) -> dict[str, Any]:
     """Evaluate every run folder on `split` of `data_dir`; write `report_dir` (see module doc).
 
-    An existing report_dir is replaced as a whole once the new report is complete.
+    A report folder that exists is replaced only with `overwrite`, only when sapi-sumo wrote
+    it and it holds nothing else, and only once the new report is complete.
 
     Returns:
         The content of results.json (models sorted like the paper's table), plus
@@ -452,6 +497,14 @@ def evaluate_runs(
     if not run_dirs:
         raise ConfigError("no run folders to evaluate")
     dataset = open_dataset(data_dir)
+    target = Path(report_dir)
+    check_writable_folder(target, REPORT_FOLDER)
+    if target.is_dir() and any(target.iterdir()):
+        refuse_foreign(target, REPORT_FOLDER)
+        if not overwrite:
+            raise ConfigError(
+                f"{target}: a report is already there; pass --overwrite to replace it"
+            )
     dev = resolve_device(device)
     paths = [Path(p) for p in run_dirs]
     labels = _unique_labels(paths)
@@ -486,35 +539,35 @@ def evaluate_runs(
         "renders": {},
     }
 
-    target = Path(report_dir)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
-    try:
-        for label, preds in all_preds.items():
-            path = tmp / "predictions" / f"{label}.npz"
-            path.parent.mkdir(exist_ok=True)
-            np.savez_compressed(
-                path, pred=preds["pred"], gt=preds["gt"], sample_id=preds["sample_id"]
-            )
-        save_png(tmp / "error_vs_step.png", error_vs_step_chart(entries))
-        if renders and entries:
-            best = entries[_best_index(entries)]
-            cv_entry = next((e for e in entries if e["model"] == "constant_velocity"), None)
-            preds = all_preds[best["label"]]
-            cv_pred = (
-                all_preds[cv_entry["label"]]["pred"]
-                if cv_entry is not None
-                else constant_velocity_xy(preds["history"], FUTURE_STEPS).astype(np.float32)
-            )
-            results["renders"] = _write_renders(tmp, dataset, split, best, preds, cv_pred)
-        safe = _json_safe(results)
-        (tmp / "results.json").write_text(json.dumps(safe, indent=2, allow_nan=False) + "\n")
-        (tmp / "results.md").write_text(results_markdown(results))
-        os.chmod(tmp, 0o755)  # mkdtemp makes it 0700
-        _swap_in(tmp, target)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    with claim_folder(target, REPORT_FOLDER) as claim:
+        refuse_foreign(target, REPORT_FOLDER)
+        tmp = temp_path(target / "staging")
+        tmp.mkdir()
+        try:
+            for label, preds in all_preds.items():
+                path = tmp / "predictions" / f"{label}.npz"
+                path.parent.mkdir(exist_ok=True)
+                np.savez_compressed(
+                    path, pred=preds["pred"], gt=preds["gt"], sample_id=preds["sample_id"]
+                )
+            save_png(tmp / "error_vs_step.png", error_vs_step_chart(entries))
+            if renders and entries:
+                best = entries[_best_index(entries)]
+                cv_entry = next((e for e in entries if e["model"] == "constant_velocity"), None)
+                preds = all_preds[best["label"]]
+                cv_pred = (
+                    all_preds[cv_entry["label"]]["pred"]
+                    if cv_entry is not None
+                    else constant_velocity_xy(preds["history"], FUTURE_STEPS).astype(np.float32)
+                )
+                results["renders"] = _write_renders(tmp, dataset, split, best, preds, cv_pred)
+            safe = _json_safe(results)
+            (tmp / "results.json").write_text(json.dumps(safe, indent=2, allow_nan=False) + "\n")
+            (tmp / "results.md").write_text(results_markdown(results))
+            _replace_report(claim, tmp)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
     log.info("report written to %s", target)
     return {**safe, "report_dir": str(target), "markdown_table": markdown_table(entries)}
 

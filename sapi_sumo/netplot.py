@@ -12,7 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sapi_sumo.sumo.networks import find_intersections, lane_shapes
+from sapi_sumo.sumo.networks import find_intersections, lane_shapes, network_stem
 
 
 def draw_network(
@@ -61,7 +61,7 @@ def draw_network(
             shift=3,
             tipLength=0.4,
         )
-    name = Path(net_path).name.removesuffix(".net.xml")
+    name = network_stem(net_path)
     cv2.putText(img, name, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(
         img,

@@ -22,9 +22,7 @@ import io
 import json
 import logging
 import math
-import os
 import random
-import tempfile
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -39,8 +37,9 @@ from tqdm import tqdm
 
 from sapi_sumo import __version__
 from sapi_sumo.checkpoint import capture_rng, load_checkpoint, restore_rng, save_checkpoint
-from sapi_sumo.config import ConfigError, dataclass_from_table, to_dict
+from sapi_sumo.config import ConfigError, dataclass_from_table, require, to_dict
 from sapi_sumo.data.reader import DatasetInfo, make_loader, open_dataset
+from sapi_sumo.io import FolderClaim, FolderKind, atomic_write_text, claim_folder, read_json
 from sapi_sumo.losses import huber_loss
 from sapi_sumo.metrics import MetricAccumulator
 from sapi_sumo.models.registry import create_model
@@ -97,8 +96,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         for key in ("epochs", "batch_size", "eval_every_epochs"):
-            if getattr(self, key) < 1:
-                raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
+            require(getattr(self, key) >= 1, key, getattr(self, key), "must be >= 1")
         for key in (
             "workers",
             "early_stopping_patience",
@@ -107,16 +105,33 @@ class TrainConfig:
             "weight_decay",
             "grad_clip",
         ):
-            if getattr(self, key) < 0:
-                raise ValueError(f"{key} must be >= 0, got {getattr(self, key)}")
-        if not self.lr > 0 or not self.huber_delta_m > 0:
-            raise ValueError("lr and huber_delta_m must be positive")
-        if self.lr_schedule not in ("cosine", "constant"):
-            raise ValueError(f"lr_schedule must be cosine or constant, got {self.lr_schedule!r}")
-        if not 0 <= self.warmup_fraction < 1 or not 0 <= self.min_lr_fraction <= 1:
-            raise ValueError("warmup_fraction must be in [0, 1), min_lr_fraction in [0, 1]")
-        if self.device != "auto" and self.device != "cpu" and not self.device.startswith("cuda"):
-            raise ValueError(f"device must be auto, cpu or cuda[:n], got {self.device!r}")
+            require(getattr(self, key) >= 0, key, getattr(self, key), "must be >= 0")
+        for key in ("lr", "huber_delta_m"):
+            require(getattr(self, key) > 0, key, getattr(self, key), "must be > 0")
+        require(
+            self.lr_schedule in ("cosine", "constant"),
+            "lr_schedule",
+            self.lr_schedule,
+            "must be cosine or constant",
+        )
+        require(
+            0 <= self.warmup_fraction < 1,
+            "warmup_fraction",
+            self.warmup_fraction,
+            "must be in [0, 1)",
+        )
+        require(
+            0 <= self.min_lr_fraction <= 1,
+            "min_lr_fraction",
+            self.min_lr_fraction,
+            "must be in [0, 1]",
+        )
+        require(
+            self.device in ("auto", "cpu") or self.device.startswith("cuda"),
+            "device",
+            self.device,
+            "must be auto, cpu or cuda[:n]",
+        )
 
 
 def train_config_from_profile(profile: Mapping[str, Any]) -> tuple[TrainConfig, dict[str, Any]]:
@@ -188,19 +203,12 @@ def evaluate(
     }
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-
-
 def _write_metrics(run_dir: Path, rows: list[dict[str, Any]]) -> None:
     out = io.StringIO()
     writer = csv.DictWriter(out, fieldnames=METRICS_COLUMNS, extrasaction="ignore")
     writer.writeheader()
     writer.writerows(rows)
-    _atomic_write_text(run_dir / "metrics.csv", out.getvalue())
+    atomic_write_text(run_dir / "metrics.csv", out.getvalue())
 
 
 def read_metrics(run_dir: str | Path) -> list[dict[str, float]]:
@@ -251,35 +259,74 @@ def _resolved_config(
     )
 
 
-def _prepare_run_dir(run_dir: Path, resolved: dict, resume: bool, overwrite: bool) -> None:
-    """Refuse to mix runs: a fresh run needs an empty folder (or overwrite), a resume a match."""
+RUN_FILES = ("config.json", "metrics.csv", "curves.png", "checkpoint_last.pt", "checkpoint_best.pt")
+
+
+def _is_legacy_run(path: Path) -> bool:
+    config = read_json(path / "config.json")
+    return isinstance(config, dict) and {"model", "train", "dataset"} <= set(config)
+
+
+RUN_FOLDER = FolderKind("run", RUN_FILES, _is_legacy_run)
+
+
+def _prepare_run_dir(claim: FolderClaim, resolved: dict, resume: bool, overwrite: bool) -> str:
+    """Decide what to do with the run folder; returns "fresh", "resume" or "finished".
+
+    - No checkpoint yet (a new folder, or a run killed before its first checkpoint): start
+      from the beginning, with or without `resume`; nothing finished is lost.
+    - A checkpoint and `overwrite`: delete what this tool wrote there, start afresh.
+    - A checkpoint and `resume`: continue, if model, dataset and fixed settings match.
+    - A checkpoint of a finished run with the same config: nothing to do ("finished").
+    - Otherwise refuse, saying which flag does what.
+    """
+    run_dir = claim.path
     existing = run_dir / "config.json"
-    if resume:
-        if not (run_dir / "checkpoint_last.pt").is_file():
-            raise ConfigError(f"{run_dir / 'checkpoint_last.pt'}: nothing to resume")
-        old = json.loads(existing.read_text()) if existing.is_file() else {}
-        if old.get("model") != resolved["model"]:
-            raise ConfigError(f"{existing}: resume with another model config than the run's")
-        if old.get("dataset", {}).get("manifest_sha256") != resolved["dataset"]["manifest_sha256"]:
-            raise ConfigError(f"{existing}: resume on another dataset than the run's")
-        changed = [k for k in RESUME_FIXED if old.get("train", {}).get(k) != resolved["train"][k]]
-        if changed:
-            raise ConfigError(f"{existing}: resume with changed train settings {changed}")
-    elif existing.exists() and not overwrite:
-        raise ConfigError(
-            f"{existing}: the run folder already holds a run; resume it or pass overwrite"
-        )
-    elif overwrite:
-        for name in (
-            "config.json",
-            "metrics.csv",
-            "curves.png",
-            "checkpoint_last.pt",
-            "checkpoint_best.pt",
-        ):
+    last = run_dir / "checkpoint_last.pt"
+    mode = "fresh"
+    if last.is_file():
+        old = read_json(existing) or {}
+        if overwrite:
+            claim.clear()
+        elif resume:
+            if old.get("model") != resolved["model"]:
+                raise ConfigError(f"{existing}: resume with another model config than the run's")
+            old_hash = old.get("dataset", {}).get("manifest_sha256")
+            if old_hash != resolved["dataset"]["manifest_sha256"]:
+                raise ConfigError(f"{existing}: resume on another dataset than the run's")
+            changed = [
+                k for k in RESUME_FIXED if old.get("train", {}).get(k) != resolved["train"][k]
+            ]
+            if changed:
+                raise ConfigError(f"{existing}: resume with changed train settings {changed}")
+            mode = "resume"
+        elif _same_run(old, resolved) and _finished(last):
+            return "finished"
+        else:
+            raise ConfigError(
+                f"{run_dir}: holds a run; pass --resume to continue it, or --overwrite to "
+                "replace it (or choose another --run folder)"
+            )
+    elif existing.is_file():
+        log.info("%s: no checkpoint yet, starting from the beginning", run_dir)
+        for name in RUN_FILES:
             (run_dir / name).unlink(missing_ok=True)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    _atomic_write_text(existing, json.dumps(resolved, indent=2) + "\n")
+    atomic_write_text(existing, json.dumps(resolved, indent=2) + "\n")
+    return mode
+
+
+def _same_run(old: dict, resolved: dict) -> bool:
+    """The same model, training settings and dataset (whichever profile file named them)."""
+    keys = ("model", "train", "dataset")
+    new = json.loads(json.dumps(resolved))
+    return all(old.get(k) == new.get(k) for k in keys)
+
+
+def _finished(checkpoint: Path) -> bool:
+    try:
+        return bool(load_checkpoint(checkpoint)["extra"].get("finished"))
+    except ConfigError:
+        return False
 
 
 # --------------------------------------------------------------------------------------------
@@ -383,8 +430,54 @@ def _train(
     device = resolve_device(config.device)
     seed_everything(config.seed)
     model = create_model(model_name, raster_hw=dataset.raster_hw, **model_kwargs)
+    for split in ("train", "val") if model.requires_training else ("val",):
+        if dataset.split_rows(split) == 0:
+            raise ConfigError(
+                f"{dataset.root / 'manifest.json'}: the {split} split has no samples; "
+                "nothing to train or validate on"
+            )
     resolved = _resolved_config(model, config, dataset, profile_source)
-    _prepare_run_dir(run_dir, resolved, resume, overwrite)
+    scratch = ("config.json", "metrics.csv", "curves.png")
+    with claim_folder(run_dir, RUN_FOLDER, scratch=scratch) as claim:
+        mode = _prepare_run_dir(claim, resolved, resume, overwrite)
+        if mode == "finished":
+            state = load_checkpoint(run_dir / "checkpoint_last.pt")
+            log.info("%s: already trained with this config; kept", run_dir)
+            extra = state["extra"]
+            return _summary(
+                run_dir,
+                model_name,
+                state["epoch"],
+                state["step"],
+                extra.get("best_epoch", 0),
+                state["best_metric"],
+                True,
+                skipped=True,
+            )
+        return _train_loop(
+            dataset,
+            run_dir,
+            model,
+            model_name,
+            config,
+            device,
+            resolved,
+            mode == "resume",
+            stop_after_epoch,
+        )
+
+
+def _train_loop(
+    dataset: DatasetInfo,
+    run_dir: Path,
+    model: nn.Module,
+    model_name: str,
+    config: TrainConfig,
+    device: torch.device,
+    resolved: dict[str, Any],
+    resume: bool,
+    stop_after_epoch: int | None,
+) -> dict[str, Any]:
     model.to(device)
     val_loader = make_loader(
         dataset, "val", config.batch_size, shuffle=False, workers=config.workers
@@ -559,8 +652,10 @@ def _summary(
     best_epoch: int,
     best_ade: float,
     finished: bool,
+    skipped: bool = False,
 ) -> dict[str, Any]:
     return {
+        "skipped": skipped,
         "run_dir": str(run_dir),
         "model": model,
         "epochs_done": epochs,

@@ -66,7 +66,7 @@ def test_simulate_any_network(grid_net, tmp_path):
         )
         == 0
     )
-    (run,) = list(out.iterdir())
+    (run,) = [p for p in out.iterdir() if not p.name.startswith(".")]
     table = pq.read_table(run / "tracks.parquet")
     assert table.num_rows > 100
 

@@ -103,6 +103,7 @@ def test_raster_size_mismatch_is_a_config_error(tiny_dataset, tmp_path):
         config={"model": model.config},
         best_metric=0.0,
     )
+    (tmp_path / "small" / "config.json").write_text(json.dumps({"model": model.config}))
     with pytest.raises(ConfigError, match="64x32"):
         predict_split(tmp_path / "small", tiny_dataset)
 
@@ -111,17 +112,18 @@ def test_failed_report_leaves_the_old_one_and_no_half_one(
     runs, tiny_dataset, tmp_path, monkeypatch
 ):
     out = tmp_path / "report"
-    out.mkdir()
-    (out / "results.md").write_text("old report\n")
+    evaluate_runs([runs["cv"]], tiny_dataset, out, device="cpu", renders=False)
+    old = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
 
     def broken(_results):
         raise RuntimeError("disk full")
 
     monkeypatch.setattr("sapi_sumo.evaluate.results_markdown", broken)
     with pytest.raises(RuntimeError, match="disk full"):
-        evaluate_runs([runs["cv"]], tiny_dataset, out, device="cpu", renders=False)
-    assert (out / "results.md").read_text() == "old report\n"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]  # no temp folder left
+        evaluate_runs([runs["cv"]], tiny_dataset, out, device="cpu", renders=False, overwrite=True)
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == old
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]  # nothing beside it
+    assert not [p for p in out.iterdir() if ".tmp-" in p.name]  # no staging folder left
 
 
 def test_renders_fall_back_to_rasters_without_tracks(runs, tiny_dataset, tmp_path):

@@ -155,14 +155,17 @@ def test_resume_matches_uninterrupted_run(data_dir: Path, tmp_path: Path) -> Non
 def test_run_folder_refuses_to_mix_runs(data_dir: Path, tmp_path: Path) -> None:
     one = TrainConfig(epochs=1, batch_size=64, num_threads=1, max_train_batches_per_epoch=1)
     train(data_dir, tmp_path / "run", "sapi", one)
-    with pytest.raises(ConfigError, match="already holds a run"):
-        train(data_dir, tmp_path / "run", "sapi", one)
+    again = train(data_dir, tmp_path / "run", "sapi", one)  # the same finished run: kept
+    assert again["skipped"] and again["step"] == 1
+    other = TrainConfig(epochs=2, batch_size=64, num_threads=1, max_train_batches_per_epoch=1)
+    with pytest.raises(ConfigError, match="holds a run; pass --resume"):
+        train(data_dir, tmp_path / "run", "sapi", other)
     with pytest.raises(ConfigError, match="changed train settings"):
         train(data_dir, tmp_path / "run", "sapi", TrainConfig(epochs=1, batch_size=32), resume=True)
-    with pytest.raises(ConfigError, match="nothing to resume"):
-        train(data_dir, tmp_path / "empty", "sapi", one, resume=True)
-    summary = train(data_dir, tmp_path / "run", "sapi", one, overwrite=True)
-    assert summary["step"] == 1
+    fresh = train(data_dir, tmp_path / "empty", "sapi", one, resume=True)  # nothing to resume
+    assert fresh["step"] == 1 and not fresh["skipped"]
+    summary = train(data_dir, tmp_path / "run", "sapi", other, overwrite=True)
+    assert summary["step"] == 2 and not summary["skipped"]
 
 
 def test_constant_velocity_writes_run_without_training(data_dir: Path, tmp_path: Path) -> None:

@@ -12,6 +12,8 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from sapi_sumo.config import ConfigError, load_profile, replace
+from sapi_sumo.io import FolderKind, check_new_file, claim_folder, is_owned
+from sapi_sumo.parallel import check_workers
 
 log = logging.getLogger(__name__)
 
@@ -26,6 +28,8 @@ def main(args: argparse.Namespace) -> int:
     if args.net:
         config = replace(config, net=str(args.net))
     data = args.data or Path("data") / Path(args.profile).stem
+    if args.workers is not None:
+        check_workers(args.workers)
     manifest = build_dataset(
         config, data, overwrite=args.overwrite, workers=args.workers, profile=str(args.profile)
     )
@@ -43,10 +47,17 @@ def print_counts(manifest: dict) -> None:
 
 
 def stats(args: argparse.Namespace) -> int:
+    from sapi_sumo.data.builder import DATASET_FOLDER
     from sapi_sumo.data.reader import open_dataset
     from sapi_sumo.plots import image_grid, save_png
 
     info = open_dataset(args.data)
+    if args.samples < 1:
+        raise ConfigError(f"--samples: {args.samples} must be >= 1")
+    out = args.out or info.root / "examples.png"
+    if out.suffix.lower() != ".png":
+        raise ConfigError(f"{out}: --out must be a .png path")
+    check_new_file(out, overwrite=args.overwrite or args.out is None, owned_parent=DATASET_FOLDER)
     print_counts(info.manifest)
     shards = [s for s in info.manifest["shards"] if s["rows"] > 0]
     if not shards:
@@ -72,13 +83,14 @@ def stats(args: argparse.Namespace) -> int:
             )
         )
         labels.append(f"{sample['movement']} {sample['vclass']} {sample['speed_mps']:.0f} m/s")
-    out = args.out or info.root / "examples.png"
-    save_png(
-        out,
-        image_grid(
-            images, 7, labels, cell_size=(3 * info.raster_shape[2], 3 * info.raster_shape[3])
-        ),
+    grid = image_grid(
+        images, 7, labels, cell_size=(3 * info.raster_shape[2], 3 * info.raster_shape[3])
     )
+    if is_owned(out.parent, DATASET_FOLDER):
+        with claim_folder(out.parent, DATASET_FOLDER):  # no build may be writing it meanwhile
+            save_png(out, grid)
+    else:
+        save_png(out, grid)
     print(f"examples: {out}")
     return 0
 
@@ -142,9 +154,26 @@ def render_frame(args: argparse.Namespace) -> int:
         "vclass": step["vclass"],
     }
     net_path = Path(meta["network_file"])
-    args.out.mkdir(parents=True, exist_ok=True)
-    for target in targets:
-        out = args.out / f"{meta['run_id']}-{target}-{t:.1f}s.png"
-        render_frame_png(net_path, vehicles, target, out)
-        print(f"frame: {out}")
+    outs = [args.out / f"{meta['run_id']}-{target}-{t:.1f}s.png" for target in targets]
+    with claim_folder(args.out, FRAMES_FOLDER):
+        for out in outs:
+            check_new_file(out, overwrite=args.overwrite, owned_parent=FRAMES_FOLDER)
+        for target, out in zip(targets, outs, strict=True):
+            render_frame_png(net_path, vehicles, target, out)
+            print(f"frame: {out}")
+    return 0
+
+
+# `render-frame --out`: a folder of frame PNGs written by this tool
+FRAMES_FOLDER = FolderKind("frames", ("*.png",))
+
+
+def verify(args: argparse.Namespace) -> int:
+    """Every shard of the manifest: present, of the recorded size and sha256."""
+    from sapi_sumo.data.reader import open_dataset
+
+    info = open_dataset(args.data, verify_hashes=True)
+    shards = [s for split in info.shards.values() for s in split]
+    size = sum(s.path.stat().st_size for s in shards)
+    print(f"{info.root}: {len(shards)} shards, {size:,} bytes: sizes and sha256 match the manifest")
     return 0

@@ -53,6 +53,7 @@ def main(args: argparse.Namespace) -> int:
         report,
         split=getattr(args, "split", "test"),
         device=getattr(args, "device", "auto"),
+        overwrite=getattr(args, "overwrite", False),
     )
     print(results["markdown_table"])
     print(f"report: {report}")

@@ -8,9 +8,19 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from sapi_sumo.config import ConfigError, Scenario, load_scenario, replace, scenario_names
-from sapi_sumo.sumo.networks import check_net_file
-from sapi_sumo.sumo.runner import RunSpec, run_many
+from sapi_sumo.config import (
+    ConfigError,
+    Interrupted,
+    Scenario,
+    Terminated,
+    load_scenario,
+    replace,
+    scenario_names,
+)
+from sapi_sumo.io import claim_folder
+from sapi_sumo.parallel import check_workers
+from sapi_sumo.sumo.networks import check_net_file, network_stem, resolve_network
+from sapi_sumo.sumo.runner import TRACKS_FOLDER, RunSpec, run_many
 
 log = logging.getLogger(__name__)
 
@@ -29,7 +39,7 @@ def generic_scenario(net_path: Path) -> Scenario:
     """A scenario for any network: the signalised scenario's timing, mix and density levels,
     with demand generated on the network's own fringe edges (see sumo/demand.py)."""
     base = load_scenario("four_leg_signalised")
-    name = net_path.name.removesuffix(".net.xml")
+    name = network_stem(net_path)
     return replace(
         base,
         name=name,
@@ -71,17 +81,31 @@ def main(args: argparse.Namespace) -> int:
         args.duration_s,
         args.out,
     )
-    bar = tqdm(total=len(specs), desc="simulate", unit="run")
+    workers = check_workers(args.workers)
+    for network in sorted({s.scenario.network for s in specs}):
+        resolve_network(network)  # a broken network fails before anything is written
+    with claim_folder(args.out, TRACKS_FOLDER) as claim:
+        bar = tqdm(total=len(specs), desc="simulate", unit="run")
 
-    def done(result):
-        bar.update(1)
-        if not result.skipped:
-            bar.set_postfix_str(
-                f"{result.run_id}: {result.vehicle_steps} veh-steps, {result.teleports} teleports"
-            )
+        def done(result):
+            bar.update(1)
+            if not result.skipped:
+                bar.set_postfix_str(
+                    f"{result.run_id}: {result.vehicle_steps} veh-steps, {result.teleports} teleports"
+                )
 
-    results = run_many(specs, args.workers, overwrite=args.overwrite, on_done=done)
-    bar.close()
+        try:
+            results = run_many(specs, workers, overwrite=args.overwrite, on_done=done)
+        except KeyboardInterrupt as exc:
+            claim.remove_temp_files()
+            finished = sum((args.out / s.run_id / "run.json").is_file() for s in specs)
+            stop = Terminated if isinstance(exc, Terminated) else Interrupted
+            raise stop(
+                f"{args.out}: {finished} of {len(specs)} runs finished and kept; "
+                "run the same command again to finish"
+            ) from exc
+        finally:
+            bar.close()
     for r in results:
         state = (
             "kept (already finished)"

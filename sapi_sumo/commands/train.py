@@ -6,7 +6,7 @@ import argparse
 import logging
 from pathlib import Path
 
-from sapi_sumo.config import load_profile, replace
+from sapi_sumo.config import ConfigError, load_profile, replace
 
 log = logging.getLogger(__name__)
 
@@ -21,10 +21,27 @@ def _config(args: argparse.Namespace, model: str):
     profile = {**profile, "train": {**profile.get("train", {}), **per_model}}
     config, model_kwargs = train_config_from_profile(profile)
     if args.device:
+        if args.device not in ("auto", "cpu") and not args.device.startswith("cuda"):
+            raise ConfigError(f"--device: {args.device!r} must be auto, cpu or cuda[:n]")
         config = replace(config, device=args.device)
-    if args.epochs:
+    if args.epochs is not None:
+        if args.epochs < 1:
+            raise ConfigError(f"--epochs: {args.epochs} must be >= 1")
         config = replace(config, epochs=args.epochs)
     return profile, config, model_kwargs
+
+
+def _check_model_table(args: argparse.Namespace, name: str) -> None:
+    """The profile's [model] table must build the model (unknown keys, bad widths)."""
+    from sapi_sumo.models.registry import create_model
+
+    profile, _config_, model_kwargs = _config(args, name)
+    if not name.startswith("sapi") or not model_kwargs:
+        return
+    try:
+        create_model(name, **model_kwargs)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{profile.get('_source')}: model: {exc}") from None
 
 
 def _data(args: argparse.Namespace) -> Path:
@@ -39,6 +56,9 @@ def _train_one(args: argparse.Namespace, name: str, run: Path) -> dict:
     from sapi_sumo.train import train
 
     profile, config, model_kwargs = _config(args, name)
+    data = _data(args)
+    if data.exists() and not data.is_dir():
+        raise ConfigError(f"{data}: is a file, expected a dataset folder")
     log.info("training %s -> %s", name, run)
     return train(
         _data(args),
@@ -52,20 +72,35 @@ def _train_one(args: argparse.Namespace, name: str, run: Path) -> dict:
     )
 
 
+def _report(summary: dict) -> None:
+    state = "already trained, kept" if summary.get("skipped") else "trained"
+    print(
+        f"run: {summary['run_dir']}  ({state}; best val 6 s ADE "
+        f"{summary.get('best_val_ade_6s'):.3f} m at epoch {summary.get('best_epoch')})"
+    )
+
+
 def main(args: argparse.Namespace) -> int:
+    from sapi_sumo.models.registry import create_model
+
+    create_model(args.model)  # an unknown name fails before anything else
+    _check_model_table(args, args.model)
     run = args.run or Path("runs") / f"{args.model}-{Path(args.profile).stem}"
-    summary = _train_one(args, args.model, run)
-    print(f"run: {summary['run_dir']}  (best val 6 s ADE {summary.get('best_val_ade_6s')})")
+    _report(_train_one(args, args.model, run))
     return 0
 
 
 def train_all(args: argparse.Namespace) -> int:
-    from sapi_sumo.models.registry import model_names
+    from sapi_sumo.models.registry import create_model, model_names
 
-    for name in args.models or model_names():
+    names = args.models or model_names()
+    for name in names:  # every model and its settings are checked before the first trains
+        create_model(name)
+        _config(args, name)
+        _check_model_table(args, name)
+    for name in names:
         run = args.runs_root / f"{name}-{Path(args.profile).stem}"
-        _train_one(args, name, run)
-        print(f"run: {run}")
+        _report(_train_one(args, name, run))
     return 0
 
 

@@ -14,18 +14,14 @@ dataset seed and cut 60/20/20 (by default), so no vehicle of one run reaches two
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
-import multiprocessing
-import os
+import math
 import random
-import shutil
 import subprocess
 import time
 from collections import Counter
 from collections.abc import Mapping
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,10 +34,13 @@ from tqdm import tqdm
 import sapi_sumo
 from sapi_sumo.config import (
     ConfigError,
+    Interrupted,
     Scenario,
+    Terminated,
     dataclass_from_table,
     load_scenario,
     replace,
+    require,
     to_dict,
 )
 from sapi_sumo.config import scenario_names as shipped_scenarios
@@ -53,8 +52,53 @@ from sapi_sumo.data.schema import (
     sample_schema,
 )
 from sapi_sumo.data.windows import find_windows
+from sapi_sumo.io import (
+    FolderKind,
+    atomic_write,
+    atomic_write_json,
+    claim_folder,
+    read_json,
+    sha256_of,
+)
+from sapi_sumo.parallel import check_workers, run_tasks
+from sapi_sumo.sumo.networks import network_stem
 
 log = logging.getLogger(__name__)
+
+DICTIONARY_COLUMNS = (
+    "split",
+    "run_id",
+    "scenario",
+    "network",
+    "junction_kind",
+    "control",
+    "density",
+    "vclass",
+    "movement",
+)
+
+
+def _is_legacy_dataset(path: Path) -> bool:
+    """A dataset folder written before the ownership marker existed."""
+    config, manifest = read_json(path / "config.json"), read_json(path / "manifest.json")
+    return (isinstance(config, dict) and {"dataset", "profile"} <= set(config)) or (
+        isinstance(manifest, dict) and {"schema_version", "shards", "counts"} <= set(manifest)
+    )
+
+
+def _dataset_members() -> tuple[str, ...]:
+    from sapi_sumo.sumo.runner import RUN_FILES
+
+    return (
+        "config.json",
+        "manifest.json",
+        "examples.png",
+        *(f"{split}/*.parquet" for split in SPLITS),
+        *(f"tracks/*/{name}" for name in RUN_FILES),
+    )
+
+
+DATASET_FOLDER = FolderKind("dataset", _dataset_members(), _is_legacy_dataset)
 
 
 @dataclass(frozen=True)
@@ -80,17 +124,42 @@ class DatasetConfig:
     max_samples: Mapping[str, int] = field(default_factory=dict)  # per split; {} = all
 
     def __post_init__(self) -> None:
-        if len(self.split_fractions) != 3 or abs(sum(self.split_fractions) - 1) > 1e-6:
-            raise ValueError(
-                f"split_fractions {self.split_fractions} must be 3 numbers summing to 1"
+        for key in ("duration_s", "max_distance_to_junction_m", "metres_per_px", "d_m"):
+            require(getattr(self, key) > 0, key, getattr(self, key), "must be > 0")
+        require(self.warmup_s >= 0, "warmup_s", self.warmup_s, "must be >= 0")
+        for key in ("stride_steps", "runs_per_density", "rows_per_group", "height_px", "width_px"):
+            require(getattr(self, key) >= 1, key, getattr(self, key), "must be >= 1")
+        require(self.workers >= 0, "workers", self.workers, "must be >= 0 (0 = all cores)")
+        fractions = self.split_fractions
+        require(
+            len(fractions) == 3
+            and all(isinstance(f, int | float) and math.isfinite(f) and f >= 0 for f in fractions)
+            and abs(sum(fractions) - 1) <= 1e-6,
+            "split_fractions",
+            list(fractions),
+            "must be 3 numbers >= 0 (train, val, test) summing to 1",
+        )
+        require(
+            bool(self.scenarios) and all(isinstance(n, str) and n for n in self.scenarios),
+            "scenarios",
+            list(self.scenarios),
+            'must list scenario names or TOML paths (or ["all"])',
+        )
+        require(bool(self.densities), "densities", list(self.densities), "must not be empty")
+        require(
+            isinstance(self.max_samples, Mapping),
+            "max_samples",
+            self.max_samples,
+            "must be a table",
+        )
+        for split, limit in self.max_samples.items():
+            require(split in SPLITS, f"max_samples.{split}", limit, f"names no split of {SPLITS}")
+            require(
+                isinstance(limit, int) and not isinstance(limit, bool) and limit >= 1,
+                f"max_samples.{split}",
+                limit,
+                "must be a whole number >= 1",
             )
-        if self.stride_steps < 1 or self.runs_per_density < 1 or self.rows_per_group < 1:
-            raise ValueError("stride_steps, runs_per_density and rows_per_group must be >= 1")
-        if self.duration_s <= 0 or self.warmup_s < 0:
-            raise ValueError("duration_s must be > 0 and warmup_s >= 0")
-        for split in self.max_samples:
-            if split not in SPLITS:
-                raise ValueError(f"max_samples: unknown split {split!r} (use {SPLITS})")
 
     @property
     def raster_shape(self) -> RasterShape:
@@ -153,14 +222,37 @@ def plan(config: DatasetConfig, root: Path) -> list[Task]:
                         s, density, run_index, _split_of(position, len(order), config), root, config
                     )
                 )
+    for split, fraction in zip(SPLITS, config.split_fractions, strict=True):
+        if fraction > 0 and not any(t.split == split for t in tasks):
+            raise ConfigError(
+                f"dataset.runs_per_density: {config.runs_per_density} run(s) per (scenario, "
+                f"density) leave split {split!r} empty with split_fractions "
+                f"{list(config.split_fractions)}; use more runs, or set its fraction to 0"
+            )
     return sorted(tasks, key=lambda t: t.spec.run_id)
 
 
+def split_counts(n_runs: int, fractions: tuple[float, ...]) -> list[int]:
+    """Runs per split for `n_runs` runs: cumulative fractions rounded (5 runs at 60/20/20:
+    3/1/1); a split with a positive fraction that would get no run takes one from the
+    largest split while the runs allow it (3 runs: 1/1/1 instead of 2/0/1)."""
+    cuts = [round(c) for c in np.cumsum(fractions) * n_runs]
+    counts = [b - a for a, b in zip([0, *cuts[:-1]], cuts, strict=True)]
+    counts[-1] += n_runs - sum(counts)
+    for i, fraction in enumerate(fractions):
+        if fraction > 0 and counts[i] == 0:
+            donor = max(range(len(counts)), key=lambda j: counts[j])
+            if counts[donor] > 1:
+                counts[donor] -= 1
+                counts[i] += 1
+    return counts
+
+
 def _split_of(position: int, n_runs: int, config: DatasetConfig) -> str:
-    """Position in the shuffled runs of one (scenario, density) -> split (60/20/20 cut)."""
-    cuts = np.cumsum(config.split_fractions) * n_runs
-    for split, cut in zip(SPLITS, cuts, strict=True):
-        if position < round(cut):
+    """Position in the shuffled runs of one (scenario, density) -> split."""
+    ends = np.cumsum(split_counts(n_runs, config.split_fractions))
+    for split, end in zip(SPLITS, ends, strict=True):
+        if position < end:
             return split
     return SPLITS[-1]
 
@@ -279,7 +371,7 @@ def _samples_table(task: Task) -> pa.Table:
         "split": [task.split] * n,
         "run_id": [spec.run_id] * n,
         "scenario": [task.scenario.name] * n,
-        "network": [Path(task.scenario.network).name.removesuffix(".net.xml")] * n,
+        "network": [network_stem(task.scenario.network)] * n,
         "junction_kind": [junction_kind] * n,
         "control": [control] * n,
         "density": [meta["density"]] * n,
@@ -338,38 +430,16 @@ def _network_labels(task: Task, intersections) -> tuple[str, str]:
 
 
 def _write_shard(path: Path, table: pa.Table, rows_per_group: int) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        pq.write_table(
+    atomic_write(
+        path,
+        lambda tmp: pq.write_table(
             table,
             tmp,
             compression="zstd",
             row_group_size=rows_per_group,
-            use_dictionary=[
-                "split",
-                "run_id",
-                "scenario",
-                "network",
-                "junction_kind",
-                "control",
-                "density",
-                "vclass",
-                "movement",
-            ],
-        )
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def sha256_of(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+            use_dictionary=list(DICTIONARY_COLUMNS),
+        ),
+    )
 
 
 def shard_entry(task: Task, path: Path) -> dict:
@@ -413,37 +483,46 @@ def build_dataset(
     workers: int | None = None,
     profile: str = "",
 ) -> dict:
-    """Build (or finish) the dataset in `root`; returns the manifest."""
+    """Build (or finish) the dataset in `root`; returns the manifest.
+
+    Everything is checked before anything is written: the config, every scenario and
+    network, the split sizes and the folder (new, empty, or a dataset folder of this tool).
+    `overwrite` replaces a dataset made with another config, deleting only the files this
+    tool wrote there; it never touches a folder that holds anything else.
+    """
     root = Path(root)
     resolved = {"dataset": to_dict(config), "profile": profile}
-    _claim_folder(root, resolved, overwrite)
     tasks = plan(config, root)
-    workers = workers or config.workers or os.cpu_count() or 1
-    entries: list[dict] = []
+    workers = check_workers(workers if workers is not None else (config.workers or None))
+    from sapi_sumo.sumo.networks import resolve_network
+
+    for network in sorted({t.scenario.network for t in tasks}):
+        resolve_network(network)  # a broken network fails here, before the folder is touched
     t0 = time.perf_counter()
-    todo = [t for t in tasks if not t.shard_path.is_file()]
-    done = [t for t in tasks if t.shard_path.is_file()]
-    entries += [shard_entry(t, t.shard_path) for t in done]
-    bar = tqdm(total=len(tasks), initial=len(done), desc="dataset", unit="run")
-    if todo:
-        if workers == 1:
-            for t in todo:
-                entries.append(build_shard(t))
+    with claim_folder(root, DATASET_FOLDER, scratch=("config.json",)) as claim:
+        resolved = _pin_config(claim, resolved, overwrite)
+        done = [t for t in tasks if t.shard_path.is_file()]
+        todo = [t for t in tasks if not t.shard_path.is_file()]
+        entries = [shard_entry(t, t.shard_path) for t in done]
+        bar = tqdm(total=len(tasks), initial=len(done), desc="dataset", unit="run")
+        try:
+            for _index, entry in run_tasks(build_shard, todo, workers):
+                entries.append(entry)
                 bar.update(1)
-        else:
-            ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx) as pool:
-                futures = {pool.submit(build_shard, t): t for t in todo}
-                for future in as_completed(futures):
-                    entry = future.result()
-                    entries.append(entry)
-                    bar.update(1)
-                    bar.set_postfix_str(f"{entry['run_id']}: {entry['rows']} samples")
-    bar.close()
-    if config.max_samples:
-        entries = _trim(entries, config, root, tasks)
-    manifest = _manifest(root, name or root.name, config, resolved, entries)
-    _atomic_json(root / "manifest.json", manifest)
+                bar.set_postfix_str(f"{entry['run_id']}: {entry['rows']} samples")
+        except KeyboardInterrupt as exc:
+            claim.remove_temp_files()  # the workers are gone; their half-written files too
+            stop = Terminated if isinstance(exc, Terminated) else Interrupted
+            raise stop(
+                f"{root}: {len(entries)} of {len(tasks)} shards finished and kept; "
+                "run the same command again to finish"
+            ) from exc
+        finally:
+            bar.close()
+        if config.max_samples:
+            entries = _trim(entries, config, root, tasks)
+        manifest = _manifest(root, name or root.name, config, resolved, entries)
+        atomic_write_json(root / "manifest.json", manifest)
     log.info(
         "dataset %s: %s samples in %.0f s",
         root,
@@ -453,24 +532,29 @@ def build_dataset(
     return manifest
 
 
-def _claim_folder(root: Path, resolved: dict, overwrite: bool) -> None:
-    path = root / "config.json"
-    if path.is_file():
-        previous = json.loads(path.read_text())
-        if previous != json.loads(json.dumps(resolved)):
-            if not overwrite:
-                raise ConfigError(
-                    f"{path}: {root} holds a dataset made with another config; "
-                    "use another DATA folder or --overwrite"
-                )
-            shutil.rmtree(root)
-    elif root.exists() and any(root.iterdir()) and not overwrite:
-        raise ConfigError(f"{root}: folder exists and is not a sapi-sumo dataset; use --overwrite")
-    elif root.exists() and overwrite:
-        shutil.rmtree(root)
-    root.mkdir(parents=True, exist_ok=True)
-    if not path.is_file():
-        _atomic_json(path, resolved)
+def _pin_config(claim, resolved: dict, overwrite: bool) -> dict:
+    """`config.json` pins the config of a dataset folder; returns the config in force.
+
+    The same `[dataset]` settings (from whichever profile file) continue the build. Another
+    config into a folder that holds results (shards or tracks) is refused unless
+    `overwrite`, which first deletes what this tool wrote there. A folder without results
+    (a start killed before its first shard) simply takes the new config.
+    """
+    root, path = claim.path, claim.path / "config.json"
+    previous = read_json(path)
+    wanted = json.loads(json.dumps(resolved))
+    if isinstance(previous, dict) and previous.get("dataset") == wanted["dataset"]:
+        return previous
+    has_results = any(root.glob("*/*.parquet")) or any((root / "tracks").glob("*/run.json"))
+    if has_results or (root / "manifest.json").exists():
+        if not overwrite:
+            raise ConfigError(
+                f"{path}: {root} holds a dataset made with another config; use another "
+                "--data folder, or --overwrite to replace it"
+            )
+        claim.clear()
+    atomic_write_json(path, resolved)
+    return wanted
 
 
 def _trim(entries: list[dict], config: DatasetConfig, root: Path, tasks: list[Task]) -> list[dict]:
@@ -575,10 +659,4 @@ def _git_commit() -> str:
         return "unknown"
 
 
-def _atomic_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
-
-
-__all__ = ["DatasetConfig", "build_dataset", "dataset_config", "plan"]
+__all__ = ["DATASET_FOLDER", "DatasetConfig", "build_dataset", "dataset_config", "plan"]

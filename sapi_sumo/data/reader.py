@@ -36,6 +36,7 @@ from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.schema import FUTURE_STEPS, HISTORY_STEPS, schema_metadata
+from sapi_sumo.io import sha256_of
 
 ARRAY_COLUMNS = ("raster", "history_xy_m", "future_xy_m")
 DEFAULT_BUFFER_GROUPS = 4
@@ -50,6 +51,7 @@ class ShardInfo:
     run_id: str
     rows: int
     sha256: str
+    bytes: int | None = None  # file size the manifest recorded (None in old manifests)
 
 
 @dataclass(frozen=True)
@@ -126,6 +128,7 @@ def open_dataset(path: str | Path, *, verify_hashes: bool = False) -> DatasetInf
                 run_id=str(entry.get("run_id", "")),
                 rows=int(entry["rows"]),
                 sha256=str(entry.get("sha256", "")),
+                bytes=int(entry["bytes"]) if "bytes" in entry else None,
             )
             shards.setdefault(shard.split, []).append(shard)
         info = DatasetInfo(
@@ -143,13 +146,29 @@ def open_dataset(path: str | Path, *, verify_hashes: bool = False) -> DatasetInf
         ) from None
     for split_shards in info.shards.values():
         for shard in split_shards:
-            if not shard.path.is_file():
-                raise ConfigError(f"{shard.path}: shard listed in {manifest_path} is missing")
-            if verify_hashes and shard.sha256:
-                digest = hashlib.sha256(shard.path.read_bytes()).hexdigest()
-                if digest != shard.sha256:
-                    raise ConfigError(f"{shard.path}: sha256 differs from {manifest_path}")
+            check_shard_file(shard, manifest_path, verify_hash=verify_hashes)
     return info
+
+
+def check_shard_file(shard: ShardInfo, manifest_path: Path, *, verify_hash: bool = False) -> None:
+    """The shard exists with the size the manifest recorded (and, on demand, its sha256).
+
+    The size check is cheap and runs whenever a dataset is opened; the hash reads every byte
+    (`sapi-sumo verify`).
+    """
+    if not shard.path.is_file():
+        raise ConfigError(f"{shard.path}: shard listed in {manifest_path} is missing")
+    size = shard.path.stat().st_size
+    if shard.bytes is not None and size != shard.bytes:
+        raise ConfigError(
+            f"{shard.path}: {size} bytes, {manifest_path} says {shard.bytes} (the shard was "
+            "changed or truncated; rebuild the dataset)"
+        )
+    if verify_hash and shard.sha256 and sha256_of(shard.path) != shard.sha256:
+        raise ConfigError(
+            f"{shard.path}: sha256 differs from {manifest_path} (the shard was changed; rebuild "
+            "the dataset)"
+        )
 
 
 # --------------------------------------------------------------------------------------------

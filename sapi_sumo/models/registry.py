@@ -16,6 +16,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from sapi_sumo.config import ConfigError
 from sapi_sumo.models.baselines import ConstantVelocity, HistoryLSTM, ResNet34
 from sapi_sumo.models.sapi import SAPI, TrajectoryModel
 
@@ -44,12 +45,12 @@ def create_model(
 ) -> TrajectoryModel:
     """Build model `name`; extra kwargs go to its constructor (e.g. widths).
 
-    Raises ValueError listing the known names when `name` is not registered. The returned
+    Raises ConfigError (a ValueError) listing the known names when `name` is not registered. The returned
     model's `config` starts with `name`, so `create_model(**model.config)` rebuilds it
     (lists, as JSON gives them back, are accepted where tuples are stored).
     """
     if name not in _REGISTRY:
-        raise ValueError(f"unknown model {name!r}; known models: {', '.join(model_names())}")
+        raise ConfigError(f"unknown model {name!r}; known models: {', '.join(model_names())}")
     model = _REGISTRY[name](
         raster_hw=tuple(raster_hw),
         history_steps=history_steps,

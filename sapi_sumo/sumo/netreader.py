@@ -9,12 +9,15 @@ here directly from the XML (absent attribute = every class may change).
 
 from __future__ import annotations
 
+import gzip
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+
+from sapi_sumo.config import ConfigError
 
 # Classes that may change when a lane carries no changeLeft/changeRight attribute.
 ALL_CLASSES: frozenset[str] | None = None
@@ -107,11 +110,12 @@ class LaneGraph:
 def read_lane_graph(net_path: str | Path) -> LaneGraph:
     """Read `net_path` into a `LaneGraph` (cached per file path, size and modification time).
 
-    Raises ValueError with a one-line message naming the file if it is missing or malformed.
+    Raises ConfigError (a ValueError) with a one-line message naming the file if it is missing
+    or malformed.
     """
     path = Path(net_path).resolve()
     if not path.is_file():
-        raise ValueError(f"SUMO network not found: {path}")
+        raise ConfigError(f"{path}: SUMO network not found")
     stat = path.stat()
     return _read_cached(str(path), stat.st_mtime_ns, stat.st_size)
 
@@ -123,10 +127,10 @@ def _read_cached(path: str, mtime_ns: int, size: int) -> LaneGraph:
         net = _read_sumolib(path)
     except Exception as err:  # sumolib and expat raise many kinds; report one line
         reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-        raise ValueError(f"malformed SUMO network {path}: {reason}") from err
+        raise ConfigError(f"{path}: malformed SUMO network ({reason})") from err
     graph = _convert(path, net, change)
     if not graph.lanes:
-        raise ValueError(f"malformed SUMO network {path}: no lanes")
+        raise ConfigError(f"{path}: malformed SUMO network (no lanes)")
     return graph
 
 
@@ -147,13 +151,15 @@ def _read_change_permissions(
 ) -> dict[str, tuple[frozenset[str] | None, frozenset[str] | None]]:
     """lane id -> (changeLeft classes, changeRight classes), None meaning all classes."""
     out: dict[str, tuple[frozenset[str] | None, frozenset[str] | None]] = {}
-    for _, elem in ET.iterparse(path, events=("end",)):
-        if elem.tag == "lane":
-            left, right = elem.get("changeLeft"), elem.get("changeRight")
-            if left is not None or right is not None:
-                out[elem.get("id", "")] = (_parse_classes(left), _parse_classes(right))
-        elif elem.tag == "edge":
-            elem.clear()
+    opener = gzip.open if path.endswith(".gz") else open
+    with opener(path, "rb") as fh:
+        for _, elem in ET.iterparse(fh, events=("end",)):
+            if elem.tag == "lane":
+                left, right = elem.get("changeLeft"), elem.get("changeRight")
+                if left is not None or right is not None:
+                    out[elem.get("id", "")] = (_parse_classes(left), _parse_classes(right))
+            elif elem.tag == "edge":
+                elem.clear()
     return out
 
 

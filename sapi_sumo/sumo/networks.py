@@ -12,6 +12,7 @@ the junctions with three or more legs and `approaches_of` the ways into and out 
 
 from __future__ import annotations
 
+import gzip
 import hashlib
 import math
 import os
@@ -104,6 +105,10 @@ def build_network(name: str, *, force: bool = False) -> Path:
     digest = _sources_digest(sources)
     if not force and out.is_file() and stamp.is_file() and stamp.read_text().strip() == digest:
         return out
+    if out.exists() and not stamp.is_file():
+        raise ConfigError(
+            f"{out}: exists but was not built by sapi-sumo (no {stamp.name}); not replacing it"
+        )
     args = [binary("netconvert")]
     for path in sources:
         args += [_SOURCE_SUFFIXES[path.name[len(name) :]], str(path)]
@@ -128,9 +133,34 @@ def build_network(name: str, *, force: bool = False) -> Path:
     return out
 
 
+NET_SUFFIXES = (".net.xml.gz", ".net.xml", ".xml.gz", ".xml")
+
+
+def network_stem(network: str | Path) -> str:
+    """The name of a network: a shipped name as is, a file's name without `.net.xml[.gz]`."""
+    name = Path(network).name
+    for suffix in NET_SUFFIXES:
+        if name.endswith(suffix):
+            return name[: -len(suffix)]
+    return name
+
+
+def remove_built_networks() -> int:
+    """Delete every `networks/<name>/<name>.net.xml` this tool built (it has its stamp)."""
+    count = 0
+    for name in network_names():
+        out = NETWORKS_DIR / name / f"{name}.net.xml"
+        stamp = out.with_suffix(".sha256")
+        if out.is_file() and stamp.is_file():
+            out.unlink()
+            stamp.unlink()
+            count += 1
+    return count
+
+
 def resolve_network(network: str) -> Path:
-    """A shipped network name (built on demand) or a path to an existing `.net.xml`."""
-    if network.endswith(".net.xml") or os.sep in network:
+    """A shipped network name (built on demand) or a path to an existing `.net.xml[.gz]`."""
+    if network.endswith(NET_SUFFIXES) or os.sep in network:
         path = Path(network)
         check_net_file(path)
         return path
@@ -342,7 +372,10 @@ def lane_shapes(net_path: Path) -> list[LaneShape]:
     import xml.etree.ElementTree as ET
 
     banned = set()
-    for _event, elem in ET.iterparse(str(net_path)):
+    opener = gzip.open if str(net_path).endswith(".gz") else open
+    with opener(net_path, "rb") as fh:
+        events = [elem for _event, elem in ET.iterparse(fh) if elem.tag == "lane"]
+    for elem in events:
         if elem.tag == "lane" and elem.get("changeLeft") and elem.get("changeRight"):
             left, right = elem.get("changeLeft", ""), elem.get("changeRight", "")
             if "passenger" not in left and "passenger" not in right and left != "all":

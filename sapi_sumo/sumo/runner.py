@@ -16,12 +16,10 @@ The run's config and seed are also in the Parquet files' key-value metadata.
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 import shutil
 import time
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,11 +27,18 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from sapi_sumo.config import Scenario, to_dict
+from sapi_sumo.config import ConfigError, Scenario, to_dict
+from sapi_sumo.io import FolderKind, temp_path
+from sapi_sumo.parallel import run_tasks
 from sapi_sumo.sumo.binaries import binary, sumo_version
 from sapi_sumo.sumo.convert import sumo_pose_to_centre
 from sapi_sumo.sumo.demand import generic_flows, shipped_flows, write_routes
 from sapi_sumo.sumo.networks import resolve_network
+
+# The files of a run folder, all written by `run_simulation`.
+RUN_FILES = ("tracks.parquet", "signals.parquet", "events.parquet", "routes.rou.xml", "run.json")
+# `simulate --out`: a folder of run folders.
+TRACKS_FOLDER = FolderKind("tracks", tuple(f"*/{name}" for name in RUN_FILES))
 
 TRACK_SCHEMA = pa.schema(
     [
@@ -136,12 +141,17 @@ def prepare_demand(spec: RunSpec, net_path: Path, routes_path: Path) -> None:
 
 
 def run_simulation(spec: RunSpec, *, record: bool = True, overwrite: bool = False) -> RunResult:
-    """Simulate one run and (if `record`) write its folder. Finished runs are skipped."""
+    """Simulate one run and (if `record`) write its folder. Finished runs are skipped.
+
+    With `overwrite` a finished run folder is replaced, but only one that holds nothing
+    except the files `run_simulation` writes (RUN_FILES).
+    """
     if record and (spec.out_dir / "run.json").is_file() and not overwrite:
         return RunResult(spec.run_id, spec.out_dir, 0.0, 0, 0, 0, skipped=True)
+    if record and spec.out_dir.exists():
+        _check_replaceable(spec.out_dir)
     net_path = resolve_network(spec.scenario.network)
-    tmp = spec.out_dir.with_name(f".{spec.out_dir.name}.tmp-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
+    tmp = temp_path(spec.out_dir)
     tmp.mkdir(parents=True)
     try:
         routes = tmp / "routes.rou.xml"
@@ -180,11 +190,27 @@ def run_simulation(spec: RunSpec, *, record: bool = True, overwrite: bool = Fals
         _write(tmp / "events.parquet", rec.events_table(), kv)
         (tmp / "run.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         if spec.out_dir.exists():
+            _check_replaceable(spec.out_dir)
             shutil.rmtree(spec.out_dir)
         os.replace(tmp, spec.out_dir)
         return result
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _check_replaceable(run_dir: Path) -> None:
+    """Refuse to replace a folder that is not a run folder of ours, or holds other files."""
+    if not run_dir.is_dir():
+        raise ConfigError(f"{run_dir}: is a file, expected a run folder")
+    names = {p.name for p in run_dir.iterdir()}
+    foreign = sorted(names - set(RUN_FILES))
+    if "run.json" not in names or foreign:
+        what = (
+            f"holds {foreign[0]!r}, which sapi-sumo did not write"
+            if foreign
+            else "is no run folder"
+        )
+        raise ConfigError(f"{run_dir}: {what}; not replacing it")
 
 
 def _write(path: Path, table: pa.Table, kv: dict[bytes, bytes]) -> None:
@@ -294,27 +320,23 @@ def _simulate(scenario: Scenario, options: list[str], record: bool) -> _Recordin
     return rec
 
 
-def _run_in_worker(spec: RunSpec, overwrite: bool) -> RunResult:
+def _run_in_worker(job: tuple[RunSpec, bool]) -> RunResult:
+    spec, overwrite = job
     return run_simulation(spec, overwrite=overwrite)
 
 
 def run_many(
     specs: Iterable[RunSpec],
-    workers: int | None = None,
+    workers: int,
     *,
     overwrite: bool = False,
     on_done: Callable[[RunResult], None] | None = None,
 ) -> list[RunResult]:
-    """Run simulations in parallel, one fresh process per run (libsumo: one per process)."""
+    """Run simulations in `workers` processes (libsumo: one simulation per process)."""
     specs = list(specs)
-    workers = max(1, min(workers or os.cpu_count() or 1, len(specs) or 1))
     results = []
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, max_tasks_per_child=1) as pool:
-        futures = [pool.submit(_run_in_worker, spec, overwrite) for spec in specs]
-        for future in as_completed(futures):
-            result = future.result()
-            results.append(result)
-            if on_done:
-                on_done(result)
+    for _index, result in run_tasks(_run_in_worker, [(s, overwrite) for s in specs], workers):
+        results.append(result)
+        if on_done:
+            on_done(result)
     return sorted(results, key=lambda r: r.run_id)

@@ -1,0 +1,80 @@
+"""`sapi-sumo clean`: remove the outputs sapi-sumo wrote in this checkout, and nothing else.
+
+Candidates are the children of `data/`, `runs/` (and `runs/<group>/`), `reports/`, the
+`tracks/` folder, `frames/` and, in the package's own checkout, the built networks. A folder is removed only when its marker
+(or its own files, for folders from before the marker) says sapi-sumo wrote it as that kind
+and it holds nothing else; anything else is left in place and named.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import shutil
+from pathlib import Path
+
+from sapi_sumo.config import ConfigError
+from sapi_sumo.io import FolderKind, claim_folder, foreign_entries, is_owned
+
+log = logging.getLogger(__name__)
+
+
+def _kinds() -> list[FolderKind]:
+    from sapi_sumo.commands.dataset import FRAMES_FOLDER
+    from sapi_sumo.data.builder import DATASET_FOLDER
+    from sapi_sumo.evaluate import REPORT_FOLDER
+    from sapi_sumo.sumo.runner import TRACKS_FOLDER
+    from sapi_sumo.train import RUN_FOLDER
+
+    return [DATASET_FOLDER, RUN_FOLDER, REPORT_FOLDER, TRACKS_FOLDER, FRAMES_FOLDER]
+
+
+def _candidates(root: Path) -> list[Path]:
+    out: list[Path] = [root / "tracks", root / "frames"]
+    for parent in ("data", "runs", "reports"):
+        folder = root / parent
+        if folder.is_dir():
+            for child in sorted(folder.iterdir()):
+                out.append(child)
+                if parent == "runs" and child.is_dir():
+                    out += sorted(child.iterdir())  # runs/demo/<run>
+    return [p for p in out if p.is_dir()]
+
+
+def remove_owned(path: Path, kinds: list[FolderKind]) -> bool:
+    """Remove `path` if sapi-sumo wrote it as one of `kinds` and it holds nothing else."""
+    kind = next((k for k in kinds if is_owned(path, k)), None)
+    if kind is None or foreign_entries(path, kind):
+        return False
+    with claim_folder(path, kind) as claim:
+        claim.clear()
+    shutil.rmtree(path)
+    return True
+
+
+def main(args: argparse.Namespace) -> int:
+    from sapi_sumo.sumo.networks import remove_built_networks
+
+    root = Path(args.root)
+    if not root.is_dir():
+        raise ConfigError(f"{root}: folder not found")
+    kinds = _kinds()
+    removed, kept = [], []
+    for path in _candidates(root):
+        (removed if remove_owned(path, kinds) else kept).append(path)
+    for parent in ("runs", "data", "reports"):  # folders left empty by the removal
+        for folder in sorted((root / parent).glob("*/"), reverse=True) if parent == "runs" else []:
+            if folder.is_dir() and not any(folder.iterdir()):
+                folder.rmdir()
+        if (root / parent).is_dir() and not any((root / parent).iterdir()):
+            (root / parent).rmdir()
+    from sapi_sumo.config import REPO_ROOT
+
+    networks = remove_built_networks() if root.resolve() == REPO_ROOT else 0
+    for path in removed:
+        print(f"removed {path}")
+    for path in kept:
+        if path.exists() and not any(path == r or r.is_relative_to(path) for r in removed):
+            print(f"kept {path} (not written by sapi-sumo, or holds other files)")
+    print(f"removed {len(removed)} output folders and {networks} built networks")
+    return 0
