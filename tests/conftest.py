@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from sapi_sumo.data.builder import DatasetConfig, build_dataset
+from sapi_sumo.data.builder import build_dataset
+from sapi_sumo.data.config import DatasetConfig
 
 # Small enough for seconds: one T junction and one four-leg junction, 5 runs each (3/1/1 split).
 TINY = DatasetConfig(

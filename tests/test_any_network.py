@@ -8,9 +8,11 @@ import pytest
 
 from sapi_sumo.cli import main as cli
 from sapi_sumo.config import replace
-from sapi_sumo.data.builder import DatasetConfig, build_dataset
+from sapi_sumo.data.builder import build_dataset
+from sapi_sumo.data.config import DatasetConfig
 from sapi_sumo.sumo.binaries import binary
-from sapi_sumo.sumo.networks import find_intersections
+from sapi_sumo.sumo.intersections import find_intersections
+from sapi_sumo.sumo.netreader import read_lane_graph
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +41,7 @@ def grid_net(tmp_path_factory):
 
 
 def test_intersections_are_found(grid_net):
-    found = find_intersections(grid_net)
+    found = find_intersections(read_lane_graph(grid_net))
     assert len(found) == 9  # every grid node has 4 legs with the attached fringe edges
     assert all(len(i.legs) == 4 for i in found)
 

@@ -11,22 +11,19 @@ import numpy as np
 import pytest
 import torch
 
-from sapi_sumo.checkpoint import save_checkpoint
 from sapi_sumo.commands.evaluate import expand_runs
 from sapi_sumo.config import ConfigError
-from sapi_sumo.data.reader import open_dataset, read_split_table
-from sapi_sumo.evaluate import evaluate_runs, predict_split
-from sapi_sumo.metrics import METRIC_KEYS, paper_metrics, per_step_errors
+from sapi_sumo.data.manifest import open_dataset
+from sapi_sumo.data.shards import read_split_table
+from sapi_sumo.learn.checkpoint import save_checkpoint
+from sapi_sumo.learn.metrics import METRIC_KEYS, paper_metrics, per_step_errors
+from sapi_sumo.learn.predict import constant_velocity_xy, predict_split
+from sapi_sumo.learn.train import train
+from sapi_sumo.learn.train_config import TrainConfig
 from sapi_sumo.models.registry import create_model
-from sapi_sumo.report import (
-    EXAMPLE_KINDS,
-    MOVING_MPS,
-    ViewConfig,
-    constant_velocity_xy,
-    pick_examples,
-    render_scenario,
-)
-from sapi_sumo.train import TrainConfig, train
+from sapi_sumo.report.build import write_report
+from sapi_sumo.report.examples import EXAMPLE_KINDS, MOVING_MPS, pick_examples
+from sapi_sumo.scene.render_sample import ViewConfig, render_scenario
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +38,7 @@ def runs(tiny_dataset, tmp_path_factory) -> dict[str, Path]:
 @pytest.fixture(scope="module")
 def report(runs, tiny_dataset, tmp_path_factory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("reports") / "tiny"
-    results = evaluate_runs([runs["sapi"], runs["cv"]], tiny_dataset, out, device="cpu")
+    results = write_report([runs["sapi"], runs["cv"]], tiny_dataset, out, device="cpu")
     return out, results
 
 
@@ -112,15 +109,15 @@ def test_failed_report_leaves_the_old_one_and_no_half_one(
     runs, tiny_dataset, tmp_path, monkeypatch
 ):
     out = tmp_path / "report"
-    evaluate_runs([runs["cv"]], tiny_dataset, out, device="cpu", renders=False)
+    write_report([runs["cv"]], tiny_dataset, out, device="cpu", renders=False)
     old = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
 
     def broken(_results):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr("sapi_sumo.evaluate.results_markdown", broken)
+    monkeypatch.setattr("sapi_sumo.report.build.results_markdown", broken)
     with pytest.raises(RuntimeError, match="disk full"):
-        evaluate_runs([runs["cv"]], tiny_dataset, out, device="cpu", renders=False, overwrite=True)
+        write_report([runs["cv"]], tiny_dataset, out, device="cpu", renders=False, overwrite=True)
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == old
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]  # nothing beside it
     assert not [p for p in out.iterdir() if ".tmp-" in p.name]  # no staging folder left
@@ -129,7 +126,7 @@ def test_failed_report_leaves_the_old_one_and_no_half_one(
 def test_renders_fall_back_to_rasters_without_tracks(runs, tiny_dataset, tmp_path):
     data = tmp_path / "no-tracks"
     shutil.copytree(tiny_dataset, data, ignore=shutil.ignore_patterns("tracks"))
-    results = evaluate_runs([runs["cv"]], data, tmp_path / "report", device="cpu")
+    results = write_report([runs["cv"]], data, tmp_path / "report", device="cpu")
     assert results["renders"]
     for render in results["renders"].values():
         assert render["background"] == "raster"

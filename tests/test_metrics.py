@@ -6,14 +6,15 @@ import numpy as np
 import pytest
 import torch
 
-from sapi_sumo import metrics
+from sapi_sumo import horizon
+from sapi_sumo.learn import metrics
 
-T = metrics.FUTURE_STEPS
+T = horizon.FUTURE_STEPS
 
 
 def straight_line(num_samples: int) -> np.ndarray:
     """(N, T, 2) trajectories driving along +y at 10 m/s, sample i shifted by i metres in x."""
-    time_s = metrics.STEP_S * np.arange(1, T + 1)
+    time_s = horizon.STEP_S * np.arange(1, T + 1)
     track = np.stack([np.zeros(T), 10.0 * time_s], axis=-1)  # (T, 2)
     shift = np.stack([np.arange(num_samples), np.zeros(num_samples)], axis=-1)  # (N, 2)
     return track[None] + shift[:, None]
@@ -23,15 +24,21 @@ def offset_last_step(offsets_m: list[float]) -> tuple[np.ndarray, np.ndarray]:
     """gt and a prediction that is exact except at the 6 s step, offset by offsets_m[i] in x."""
     gt = straight_line(len(offsets_m))
     pred = gt.copy()
-    pred[:, metrics.STEP_6S, 0] += np.asarray(offsets_m)
+    pred[:, horizon.STEP_6S, 0] += np.asarray(offsets_m)
     return pred, gt
 
 
-def test_step_indices_follow_from_step_length() -> None:
-    assert metrics.STEP_S == 0.4
-    assert metrics.FUTURE_STEPS == 15
-    assert metrics.STEP_4S == 9
-    assert metrics.STEP_6S == 14 == metrics.FUTURE_STEPS - 1
+@pytest.mark.parametrize(
+    ("seconds", "index"), [(0.4, 0), (4.0, 9), (6.0, 14)], ids=["first", "4s", "6s"]
+)
+def test_future_index_counts_steps_after_the_last_history_step(seconds, index) -> None:
+    assert horizon.future_index(seconds) == index
+
+
+@pytest.mark.parametrize("seconds", [0.0, 6.4, 4.1], ids=["now", "past-horizon", "between"])
+def test_future_index_refuses_a_time_that_is_no_step(seconds) -> None:
+    with pytest.raises(ValueError, match="future step"):
+        horizon.future_index(seconds)
 
 
 @pytest.mark.parametrize(
@@ -52,7 +59,7 @@ def test_constant_offset(offset_m: tuple[float, float], expected_m: float) -> No
     assert out["fde_6s_std"] == pytest.approx(0.0, abs=1e-12)
     assert out["count"] == 6
     assert metrics.ade(pred, gt) == pytest.approx(expected_m)
-    assert metrics.fde(pred, gt, metrics.STEP_4S) == pytest.approx(expected_m)
+    assert metrics.fde(pred, gt, horizon.STEP_4S) == pytest.approx(expected_m)
     np.testing.assert_allclose(metrics.displacement_errors(pred, gt), expected_m)
     np.testing.assert_allclose(metrics.per_step_errors(pred, gt), np.full(T, expected_m))
 
@@ -82,7 +89,7 @@ def test_miss_rate(offsets_m: list[float], threshold_m: float, expected: float) 
     pred, gt = offset_last_step(offsets_m)
     assert metrics.miss_rate(pred, gt, threshold_m=threshold_m) == pytest.approx(expected)
     # Only the 6 s step is off, so a miss rate at 4 s sees no miss.
-    assert metrics.miss_rate(pred, gt, threshold_m=threshold_m, step=metrics.STEP_4S) == 0.0
+    assert metrics.miss_rate(pred, gt, threshold_m=threshold_m, step=horizon.STEP_4S) == 0.0
 
 
 def test_per_step_errors_grow_linearly() -> None:
@@ -91,8 +98,8 @@ def test_per_step_errors_grow_linearly() -> None:
     pred = gt.copy()
     pred[:, :, 1] += drift_m
     np.testing.assert_allclose(metrics.per_step_errors(pred, gt), drift_m)
-    assert metrics.fde(pred, gt, metrics.STEP_4S) == pytest.approx(5.0)
-    assert metrics.fde(pred, gt, metrics.STEP_6S) == pytest.approx(7.5)
+    assert metrics.fde(pred, gt, horizon.STEP_4S) == pytest.approx(5.0)
+    assert metrics.fde(pred, gt, horizon.STEP_6S) == pytest.approx(7.5)
     assert metrics.ade(pred, gt) == pytest.approx(drift_m.mean())
     assert metrics.ade(pred, gt, horizon_steps=2) == pytest.approx(0.75)
 

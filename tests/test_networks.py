@@ -5,7 +5,9 @@ import xml.etree.ElementTree as ET
 import pytest
 
 from sapi_sumo.config import ConfigError
-from sapi_sumo.sumo.networks import build_network, find_intersections, network_info, network_names
+from sapi_sumo.sumo.build import build_network, network_info, network_names
+from sapi_sumo.sumo.intersections import find_intersections
+from sapi_sumo.sumo.netreader import read_lane_graph
 
 NAMES = network_names()
 
@@ -26,7 +28,7 @@ def test_network_matches_its_claims(name):
     junction = root.find(f"junction[@id='{info.junction_id}']")
     assert junction is not None and junction.get("type") == info.sumo_junction_type
 
-    intersections = find_intersections(net_path)
+    intersections = find_intersections(read_lane_graph(net_path))
     assert [i.junction_id for i in intersections] == [info.junction_id]
     legs = {leg.name: leg for leg in intersections[0].legs}
     assert len(legs) == info.legs

@@ -1,4 +1,4 @@
-"""Tests for sapi_sumo.plots: image sizes, NaN handling, grid arithmetic, PNG writing."""
+"""Tests for sapi_sumo.viz: image sizes, NaN handling, grid arithmetic, PNG writing."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from sapi_sumo import plots
+from sapi_sumo.viz import axes, charts
+from sapi_sumo.viz import grid as vgrid
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 STEPS = np.arange(1, 16)
@@ -33,7 +34,7 @@ def assert_chart(image: np.ndarray, width: int, height: int) -> None:
 )
 def test_line_chart_size(width: int, height: int) -> None:
     series = {"sapi": (STEPS, 0.1 * STEPS**1.5), "lstm": (STEPS, 0.2 * STEPS**1.5)}
-    image = plots.line_chart(
+    image = charts.line_chart(
         series, title="t", x_label="x", y_label="y", width=width, height=height, dashed={"lstm"}
     )
     assert_chart(image, width, height)
@@ -41,8 +42,8 @@ def test_line_chart_size(width: int, height: int) -> None:
 
 def test_line_chart_uses_palette_colours() -> None:
     series = {"a": (STEPS, STEPS), "b": (STEPS, 2.0 * STEPS)}
-    image = plots.line_chart(series, title="", x_label="", y_label="")
-    for color in plots.PALETTE_BGR[:2]:
+    image = charts.line_chart(series, title="", x_label="", y_label="")
+    for color in axes.PALETTE_BGR[:2]:
         assert np.all(image == np.array(color, np.uint8), axis=-1).any(), color
 
 
@@ -60,18 +61,18 @@ def test_line_chart_uses_palette_colours() -> None:
     ],
 )
 def test_line_chart_degenerate_data(series: dict) -> None:
-    image = plots.line_chart(series, title="edge", x_label="x", y_label="y", width=400, height=300)
+    image = charts.line_chart(series, title="edge", x_label="x", y_label="y", width=400, height=300)
     assert image.shape == (300, 400, 3)
 
 
 def test_line_chart_rejects_mismatched_series() -> None:
     with pytest.raises(ValueError, match="'bad'"):
-        plots.line_chart({"bad": ([1, 2, 3], [1, 2])}, title="", x_label="", y_label="")
+        charts.line_chart({"bad": ([1, 2, 3], [1, 2])}, title="", x_label="", y_label="")
 
 
 def test_chart_rejects_tiny_size() -> None:
     with pytest.raises(ValueError, match="minimum"):
-        plots.bar_chart({"a": 1.0}, title="", y_label="", width=50, height=50)
+        charts.bar_chart({"a": 1.0}, title="", y_label="", width=50, height=50)
 
 
 @pytest.mark.parametrize(
@@ -86,7 +87,7 @@ def test_chart_rejects_tiny_size() -> None:
     ],
 )
 def test_bar_chart_size(values: dict[str, float]) -> None:
-    image = plots.bar_chart(values, title="ADE", y_label="m", width=640, height=360)
+    image = charts.bar_chart(values, title="ADE", y_label="m", width=640, height=360)
     assert_chart(image, 640, 360)
 
 
@@ -100,7 +101,7 @@ def test_bar_chart_size(values: dict[str, float]) -> None:
     ],
 )
 def test_nice_ticks(lo: float, hi: float, integer: bool, expected: list[float]) -> None:
-    np.testing.assert_allclose(plots.nice_ticks(lo, hi, integer=integer), expected)
+    np.testing.assert_allclose(axes.nice_ticks(lo, hi, integer=integer), expected)
 
 
 @pytest.mark.parametrize(
@@ -121,15 +122,15 @@ def test_image_grid_shape(
     expected_shape: tuple[int, int, int],
 ) -> None:
     images = [np.zeros(size, np.uint8) for size in sizes]
-    grid = plots.image_grid(images, cols, pad=4, cell_size=cell)
+    grid = vgrid.image_grid(images, cols, pad=4, cell_size=cell)
     assert grid.shape == expected_shape
     assert grid.dtype == np.uint8
 
 
 def test_image_grid_labels_add_a_strip_per_row() -> None:
     images = [np.zeros((32, 32), np.uint8)] * 4
-    plain = plots.image_grid(images, 2)
-    labelled = plots.image_grid(images, 2, labels=["a", "b", "c", "d"])
+    plain = vgrid.image_grid(images, 2)
+    labelled = vgrid.image_grid(images, 2, labels=["a", "b", "c", "d"])
     strip = (labelled.shape[0] - plain.shape[0]) / 2
     assert strip > 0 and strip.is_integer()
     assert labelled.shape[1] == plain.shape[1]
@@ -137,7 +138,7 @@ def test_image_grid_labels_add_a_strip_per_row() -> None:
 
 def test_image_grid_upscales_with_nearest_neighbour() -> None:
     checker = np.array([[0, 255], [255, 0]], np.uint8)
-    grid = plots.image_grid([checker], 1, pad=0, cell_size=(8, 8))
+    grid = vgrid.image_grid([checker], 1, pad=0, cell_size=(8, 8))
     expected = np.kron(checker, np.ones((4, 4), np.uint8))
     np.testing.assert_array_equal(grid[:, :, 0], expected)
     np.testing.assert_array_equal(grid[:, :, 2], expected)
@@ -150,7 +151,7 @@ def test_image_grid_mixes_grey_bool_and_bgr() -> None:
         np.full((10, 10, 3), (255, 0, 0), np.uint8),
         np.zeros((10, 10, 1), np.uint8),
     ]
-    grid = plots.image_grid(images, 4, pad=0)
+    grid = vgrid.image_grid(images, 4, pad=0)
     assert grid.shape == (10, 40, 3)
     assert grid[5, 15].tolist() == [255, 255, 255]
     assert grid[5, 25].tolist() == [255, 0, 0]
@@ -168,7 +169,7 @@ def test_image_grid_mixes_grey_bool_and_bgr() -> None:
 )
 def test_image_grid_rejects_bad_input(images: list, cols: int, labels: list | None) -> None:
     with pytest.raises(ValueError):
-        plots.image_grid(images, cols, labels)
+        vgrid.image_grid(images, cols, labels)
 
 
 @pytest.mark.parametrize(
@@ -180,7 +181,7 @@ def test_image_grid_rejects_bad_input(images: list, cols: int, labels: list | No
 )
 def test_save_png_round_trip(tmp_path: Path, image: np.ndarray) -> None:
     path = tmp_path / "figures" / "chart.png"
-    assert plots.save_png(path, image) == path
+    assert vgrid.save_png(path, image) == path
     assert path.read_bytes()[:8] == PNG_SIGNATURE
     back = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     np.testing.assert_array_equal(back, image)
@@ -190,8 +191,8 @@ def test_save_png_round_trip(tmp_path: Path, image: np.ndarray) -> None:
 def test_save_png_replaces_existing_file(tmp_path: Path) -> None:
     path = tmp_path / "chart.png"
     path.write_bytes(b"old")
-    chart = plots.bar_chart({"a": 1.0}, title="", y_label="")
-    plots.save_png(path, chart)
+    chart = charts.bar_chart({"a": 1.0}, title="", y_label="")
+    vgrid.save_png(path, chart)
     assert cv2.imread(str(path)).shape == chart.shape
 
 
@@ -205,14 +206,14 @@ def test_save_png_replaces_existing_file(tmp_path: Path) -> None:
 )
 def test_save_png_rejects_bad_input(tmp_path: Path, name: str, image: np.ndarray) -> None:
     with pytest.raises(ValueError, match=name):
-        plots.save_png(tmp_path / name, image)
+        vgrid.save_png(tmp_path / name, image)
     assert list(tmp_path.iterdir()) == []
 
 
 def test_save_png_failure_is_clear_and_leaves_nothing(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(plots.cv2, "imwrite", lambda *_: False)
+    monkeypatch.setattr(vgrid.cv2, "imwrite", lambda *_: False)
     with pytest.raises(OSError, match="chart.png"):
-        plots.save_png(tmp_path / "chart.png", np.zeros((4, 4, 3), np.uint8))
+        vgrid.save_png(tmp_path / "chart.png", np.zeros((4, 4, 3), np.uint8))
     assert list(tmp_path.iterdir()) == []

@@ -12,13 +12,9 @@ import torch
 from synthetic_dataset import read_back_expected, write_synthetic_dataset
 
 from sapi_sumo.config import ConfigError
-from sapi_sumo.data.reader import (
-    ShardStream,
-    make_loader,
-    open_dataset,
-    read_split_arrays,
-    read_split_table,
-)
+from sapi_sumo.data.manifest import open_dataset
+from sapi_sumo.data.shards import read_split_arrays, read_split_table
+from sapi_sumo.data.stream import ShardStream, make_loader
 
 SPLITS = {"train": (3, 50), "val": (1, 40)}  # 150 train rows in groups of 16 (uneven ends)
 

@@ -330,7 +330,7 @@ def test_dataset_stats_never_replaces_a_foreign_file(small_data, tmp_path, capsy
 
 def test_networks_never_replace_a_hand_made_net(tmp_path, monkeypatch):
     from sapi_sumo.config import ConfigError
-    from sapi_sumo.sumo import networks
+    from sapi_sumo.sumo import build as networks
 
     shipped = tmp_path / "networks"
     shutil.copytree(
@@ -518,7 +518,7 @@ def test_a_shard_changed_after_the_build_is_caught(small_data, small_profile, tm
 
 
 def test_eval_refuses_a_checkpoint_of_another_model(small_data, cv_run, tmp_path, capsys):
-    from sapi_sumo.checkpoint import save_checkpoint
+    from sapi_sumo.learn.checkpoint import save_checkpoint
     from sapi_sumo.models.registry import create_model
 
     run_dir = tmp_path / "sapi"
@@ -705,7 +705,7 @@ def test_a_full_disk_is_one_line_without_traceback(small_profile, tmp_path, caps
     def full(*_args, **_kwargs):
         raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "data"))
 
-    monkeypatch.setattr("sapi_sumo.data.builder.pq.write_table", full)
+    monkeypatch.setattr("sapi_sumo.data.shards.pq.write_table", full)
     code, err, _ = run(
         ["dataset", "--profile", small_profile, "--data", tmp_path / "data", "--workers", "1"],
         capsys,
@@ -721,7 +721,7 @@ def test_a_bug_is_one_line_and_its_traceback_comes_with_v(
     def broken(_task):
         raise RuntimeError("a bug in the window builder")
 
-    monkeypatch.setattr("sapi_sumo.data.builder._samples_table", broken)
+    monkeypatch.setattr("sapi_sumo.data.builder.samples_table", broken)
     argv = ["dataset", "--profile", small_profile, "--data", tmp_path / "data", "--workers", "1"]
     code, err, _ = run(argv, capsys)
     assert code == 1
@@ -744,7 +744,7 @@ def test_a_file_where_a_folder_is_expected(tmp_path, capsys):
 def test_gzipped_networks_work_for_simulate_and_dataset(tmp_path, capsys):
     import gzip
 
-    from sapi_sumo.sumo.networks import build_network
+    from sapi_sumo.sumo.build import build_network
 
     net = build_network("t_priority")
     gz = tmp_path / "t.net.xml.gz"

@@ -3,6 +3,7 @@
 import pytest
 from scene_nets import four_leg_net
 
+from sapi_sumo.sumo.intersections import find_intersections
 from sapi_sumo.sumo.netreader import read_lane_graph
 
 
@@ -53,11 +54,11 @@ def test_directions(graph):
 
 def test_junctions(graph):
     centre = graph.junctions["C"]
-    assert centre.n_legs == 4 and (centre.x_m, centre.y_m) == (0.0, 0.0)
+    assert (centre.x_m, centre.y_m) == (0.0, 0.0)
     assert set(centre.incoming) == {"W_in", "E_in", "N_in", "S_in"}
     assert set(centre.outgoing) == {"E_out", "N_out", "S_out"}
-    assert graph.junctions["Ws"].n_legs == 2
-    assert [j.junction_id for j in graph.intersections()] == ["C"]
+    intersections = find_intersections(graph)
+    assert [j.junction_id for j in intersections] == ["C"] and intersections[0].n_legs == 4
 
 
 def test_read_once_per_process(graph):

@@ -8,8 +8,9 @@ import pyarrow.parquet as pq
 import pytest
 
 from sapi_sumo.cli import main as cli
-from sapi_sumo.config import ConfigError, load_scenario, replace, scenario_names
+from sapi_sumo.config import ConfigError, replace
 from sapi_sumo.sumo.runner import TRACK_SCHEMA, RunSpec, run_simulation
+from sapi_sumo.sumo.scenario import load_scenario, scenario_names
 
 
 def short(name: str, **changes):

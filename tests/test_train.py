@@ -10,18 +10,15 @@ import pytest
 import torch
 from synthetic_dataset import write_synthetic_dataset
 
-from sapi_sumo.checkpoint import load_checkpoint, model_from_checkpoint
+from sapi_sumo.commands.bench import measure_loader_ratio
 from sapi_sumo.config import ConfigError, dataclass_from_table, load_profile
-from sapi_sumo.data.reader import make_loader, open_dataset
-from sapi_sumo.losses import huber_loss
-from sapi_sumo.train import (
-    TrainConfig,
-    lr_at,
-    measure_loader_ratio,
-    read_metrics,
-    train,
-    train_config_from_profile,
-)
+from sapi_sumo.data.manifest import open_dataset
+from sapi_sumo.data.stream import make_loader
+from sapi_sumo.learn.checkpoint import load_checkpoint, model_from_checkpoint
+from sapi_sumo.learn.loss import huber_loss
+from sapi_sumo.learn.run_folder import read_metrics
+from sapi_sumo.learn.train import train
+from sapi_sumo.learn.train_config import TrainConfig, lr_at, train_config_from_profile
 
 FAST = TrainConfig(epochs=2, batch_size=32, early_stopping_patience=0, num_threads=1)
 

@@ -1,6 +1,8 @@
 """A short SAPI training on the tiny REAL dataset (SUMO-made shards) lowers validation loss."""
 
-from sapi_sumo.train import TrainConfig, read_metrics, train
+from sapi_sumo.learn.run_folder import read_metrics
+from sapi_sumo.learn.train import train
+from sapi_sumo.learn.train_config import TrainConfig
 
 
 def test_sapi_learns_on_real_sumo_samples(tiny_dataset, tmp_path):

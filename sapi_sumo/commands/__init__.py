@@ -1,1 +1,4 @@
-"""Implementations of the CLI commands, one module each (argument parsing lives in cli.py)."""
+"""The command line, one module per command: `HELP`, `add_arguments(parser)`, `run(args)`.
+
+cli.py lists them in COMMANDS; nothing else in the package imports this package.
+"""

@@ -1,4 +1,4 @@
-"""`sapi-sumo clean`: remove the outputs sapi-sumo wrote in this checkout, and nothing else.
+"""`sapi-sumo clean`: remove the outputs sapi-sumo wrote in a checkout, and nothing else.
 
 Candidates are the children of `data/`, `runs/` (and `runs/<group>/`), `reports/`, the
 `tracks/` folder, `frames/` and, in the package's own checkout, the built networks. A folder is removed only when its marker
@@ -16,15 +16,23 @@ from pathlib import Path
 from sapi_sumo.config import ConfigError
 from sapi_sumo.io import FolderKind, claim_folder, foreign_entries, is_owned
 
+HELP = (
+    "remove the outputs sapi-sumo wrote under a folder (data/, runs/, reports/, tracks/) "
+    "and the built networks; nothing else"
+)
 log = logging.getLogger(__name__)
 
 
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--root", type=Path, default=Path("."), help="the checkout [.]")
+
+
 def _kinds() -> list[FolderKind]:
-    from sapi_sumo.commands.dataset import FRAMES_FOLDER
+    from sapi_sumo.commands.render_frame import FRAMES_FOLDER
     from sapi_sumo.data.builder import DATASET_FOLDER
-    from sapi_sumo.evaluate import REPORT_FOLDER
+    from sapi_sumo.learn.run_folder import RUN_FOLDER
+    from sapi_sumo.report.build import REPORT_FOLDER
     from sapi_sumo.sumo.runner import TRACKS_FOLDER
-    from sapi_sumo.train import RUN_FOLDER
 
     return [DATASET_FOLDER, RUN_FOLDER, REPORT_FOLDER, TRACKS_FOLDER, FRAMES_FOLDER]
 
@@ -52,8 +60,8 @@ def remove_owned(path: Path, kinds: list[FolderKind]) -> bool:
     return True
 
 
-def main(args: argparse.Namespace) -> int:
-    from sapi_sumo.sumo.networks import remove_built_networks
+def run(args: argparse.Namespace) -> int:
+    from sapi_sumo.sumo.build import remove_built_networks
 
     root = Path(args.root)
     if not root.is_dir():

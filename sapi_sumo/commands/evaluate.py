@@ -1,4 +1,4 @@
-"""`sapi-sumo evaluate`: evaluate run folders on a dataset split and write a report folder."""
+"""`sapi-sumo eval`: evaluate run folders on a dataset split and write a report folder."""
 
 from __future__ import annotations
 
@@ -8,11 +8,19 @@ import logging
 from collections.abc import Sequence
 from pathlib import Path
 
-from sapi_sumo.config import ConfigError
-
+HELP = "evaluate trained runs on a dataset's test split; writes a report folder"
 log = logging.getLogger(__name__)
 
-DEFAULT_RUNS = ("runs/*",)
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", type=Path, required=True, help="dataset folder")
+    p.add_argument("--runs", nargs="+", default=["runs/*"], help="run folders or globs [runs/*]")
+    p.add_argument("--report", type=Path, default=None, help="report folder [reports/<dataset>]")
+    p.add_argument("--split", default="test", help="split to evaluate [test]")
+    p.add_argument("--device", default="auto", help="auto | cpu | cuda[:n]")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace a report folder this tool wrote"
+    )
 
 
 def expand_runs(patterns: Sequence[str | Path]) -> list[Path]:
@@ -21,6 +29,8 @@ def expand_runs(patterns: Sequence[str | Path]) -> list[Path]:
     Folders without config.json are skipped with a warning (a glob such as runs/* may catch
     unrelated folders); ConfigError when none remain.
     """
+    from sapi_sumo.config import ConfigError
+
     found: list[Path] = []
     for pattern in patterns:
         text = str(pattern)
@@ -40,20 +50,15 @@ def expand_runs(patterns: Sequence[str | Path]) -> list[Path]:
     return found
 
 
-def main(args: argparse.Namespace) -> int:
-    from sapi_sumo.data.reader import open_dataset
-    from sapi_sumo.evaluate import evaluate_runs
+def run(args: argparse.Namespace) -> int:
+    from sapi_sumo.data.manifest import open_dataset
+    from sapi_sumo.report.build import write_report
 
-    runs = expand_runs(getattr(args, "runs", None) or DEFAULT_RUNS)
+    runs = expand_runs(args.runs)
     dataset = open_dataset(args.data)
     report = args.report or Path("reports") / dataset.name
-    results = evaluate_runs(
-        runs,
-        args.data,
-        report,
-        split=getattr(args, "split", "test"),
-        device=getattr(args, "device", "auto"),
-        overwrite=getattr(args, "overwrite", False),
+    results = write_report(
+        runs, args.data, report, split=args.split, device=args.device, overwrite=args.overwrite
     )
     print(results["markdown_table"])
     print(f"report: {report}")

@@ -6,65 +6,49 @@ import argparse
 import logging
 from pathlib import Path
 
-from tqdm import tqdm
-
-from sapi_sumo.config import (
-    ConfigError,
-    Interrupted,
-    Scenario,
-    Terminated,
-    load_scenario,
-    replace,
-    scenario_names,
-)
-from sapi_sumo.io import claim_folder
-from sapi_sumo.parallel import check_workers
-from sapi_sumo.sumo.networks import check_net_file, network_stem, resolve_network
-from sapi_sumo.sumo.runner import TRACKS_FOLDER, RunSpec, run_many
-
+HELP = "run SUMO simulations of scenarios at densities and record tracks"
 log = logging.getLogger(__name__)
 
 
-def scenarios_from_args(names: list[str] | None, net: str | None) -> list[Scenario]:
-    """The scenarios a command acts on: named ones, all shipped ones, or one for `--net`."""
-    if net:
-        check_net_file(Path(net))
-        return [generic_scenario(Path(net))]
-    if not names or names == ["all"]:
-        names = scenario_names()
-    return [load_scenario(n) for n in names]
-
-
-def generic_scenario(net_path: Path) -> Scenario:
-    """A scenario for any network: the signalised scenario's timing, mix and density levels,
-    with demand generated on the network's own fringe edges (see sumo/demand.py)."""
-    base = load_scenario("four_leg_signalised")
-    name = network_stem(net_path)
-    return replace(
-        base,
-        name=name,
-        network=str(net_path),
-        approaches=(),
-        source=str(net_path),
-        source_vehicles_per_hour=base.mean_approach_vph(),
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--scenario",
+        action="append",
+        default=None,
+        help="scenario name or TOML path; repeatable; 'all' (default) for every one",
+    )
+    p.add_argument(
+        "--density",
+        action="append",
+        default=None,
+        help="density level (low, medium, high, ...) or mean veh/h per approach; "
+        "repeatable; default: every level of the scenario",
+    )
+    p.add_argument(
+        "--net", default=None, help="any SUMO .net.xml[.gz] instead of the shipped scenarios"
+    )
+    p.add_argument("--runs", type=int, default=None, help="runs per density (default: scenario's)")
+    p.add_argument("--duration-s", type=float, default=None, help="recorded seconds per run")
+    p.add_argument("--out", type=Path, default=Path("tracks"), help="output folder [tracks]")
+    p.add_argument("--workers", type=int, default=None, help="worker processes [all cores]")
+    p.add_argument(
+        "--overwrite", action="store_true", help="re-run finished runs (replacing their folders)"
     )
 
 
-def run_specs(
-    scenarios: list[Scenario],
-    densities: list[str] | None,
-    runs: int | None,
-    duration_s: float | None,
-    out: Path,
-) -> list[RunSpec]:
+def run_specs(scenarios, densities, runs, duration_s, out: Path):
+    """Every RunSpec of the command; densities and counts are checked before anything runs."""
+    from sapi_sumo.config import ConfigError, replace
+    from sapi_sumo.sumo.runner import RunSpec
+
     specs = []
+    if runs is not None and runs <= 0:
+        raise ConfigError(f"--runs: {runs} must be positive")
+    if duration_s is not None and not duration_s > 0:
+        raise ConfigError(f"--duration-s: {duration_s} must be positive")
     for s in scenarios:
         if duration_s is not None:
-            if duration_s <= 0:
-                raise ConfigError(f"--duration-s: {duration_s} must be positive")
             s = replace(s, duration_s=duration_s)
-        if runs is not None and runs <= 0:
-            raise ConfigError(f"--runs: {runs} must be positive")
         for density in densities or list(s.densities):
             s.density_factor(density)  # validate before anything runs
             for k in range(runs or s.runs_per_density):
@@ -73,14 +57,23 @@ def run_specs(
     return specs
 
 
-def main(args: argparse.Namespace) -> int:
-    specs = run_specs(
-        scenarios_from_args(args.scenario, args.net),
-        args.density,
-        args.runs,
-        args.duration_s,
-        args.out,
-    )
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from sapi_sumo.config import Interrupted, Terminated
+    from sapi_sumo.io import claim_folder
+    from sapi_sumo.parallel import check_workers
+    from sapi_sumo.sumo.build import check_net_file, resolve_network
+    from sapi_sumo.sumo.runner import TRACKS_FOLDER, run_many
+    from sapi_sumo.sumo.scenario import generic_scenario, load_scenario, scenario_names
+
+    if args.net:
+        check_net_file(Path(args.net))
+        scenarios = [generic_scenario(Path(args.net))]
+    else:
+        names = args.scenario if args.scenario and args.scenario != ["all"] else scenario_names()
+        scenarios = [load_scenario(n) for n in names]
+    specs = run_specs(scenarios, args.density, args.runs, args.duration_s, args.out)
     workers = check_workers(args.workers)
     for network in sorted({s.scenario.network for s in specs}):
         resolve_network(network)  # a broken network fails before anything is written
@@ -110,10 +103,8 @@ def main(args: argparse.Namespace) -> int:
         state = (
             "kept (already finished)"
             if r.skipped
-            else (
-                f"{r.vehicle_steps} vehicle-steps, {r.teleports} teleports, {r.collisions} collisions, "
-                f"{r.wall_s:.1f} s"
-            )
+            else f"{r.vehicle_steps} vehicle-steps, {r.teleports} teleports, "
+            f"{r.collisions} collisions, {r.wall_s:.1f} s"
         )
         log.info("%s: %s", r.run_id, state)
     log.info("tracks in %s", args.out)

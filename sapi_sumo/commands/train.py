@@ -1,22 +1,38 @@
-"""`sapi-sumo train`, `train-all` and `model-summary`."""
+"""`sapi-sumo train`: train one model on a dataset folder; writes a run folder."""
 
 from __future__ import annotations
 
 import argparse
 import logging
 from pathlib import Path
+from typing import Any
 
-from sapi_sumo.config import ConfigError, load_profile, replace
+from sapi_sumo.commands.options import add_train_options
 
+HELP = "train one model on a dataset folder; writes a run folder"
+TAKES_OVERRIDES = True
 log = logging.getLogger(__name__)
 
 
-def _config(args: argparse.Namespace, model: str):
-    """(profile, TrainConfig, model kwargs) for `model`: the profile's [train] table with the
-    model's own [per_model.<model>] keys on top (e.g. a lower lr for a baseline)."""
-    from sapi_sumo.train import train_config_from_profile
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", default="sapi", help="a registered model name [sapi]")
+    p.add_argument("--run", type=Path, default=None, help="run folder [runs/<model>-<profile>]")
+    add_train_options(p)
 
+
+def model_settings(args: argparse.Namespace, model: str) -> tuple[dict, Any, dict]:
+    """(profile, TrainConfig, create_model kwargs) for `model`: the profile's [train] table
+    with the model's own [per_model.<model>] keys on top (e.g. a lower lr for a baseline),
+    the command-line flags on top of both. Everything is checked here, before any work."""
+    from sapi_sumo.config import ConfigError, load_profile, replace
+    from sapi_sumo.learn.train_config import train_config_from_profile
+    from sapi_sumo.models.registry import create_model, model_names, model_spec
+
+    spec = model_spec(model)  # an unknown name fails here, listing the known ones
     profile = load_profile(args.profile, args.overrides)
+    for name in profile.get("per_model", {}):
+        if name not in model_names():
+            raise ConfigError(f"{profile['_source']}: per_model.{name}: unknown model")
     per_model = profile.get("per_model", {}).get(model, {})
     profile = {**profile, "train": {**profile.get("train", {}), **per_model}}
     config, model_kwargs = train_config_from_profile(profile)
@@ -28,51 +44,42 @@ def _config(args: argparse.Namespace, model: str):
         if args.epochs < 1:
             raise ConfigError(f"--epochs: {args.epochs} must be >= 1")
         config = replace(config, epochs=args.epochs)
+    model_kwargs = model_kwargs if spec.takes_model_table else {}
+    try:
+        create_model(model, **model_kwargs)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{profile.get('_source')}: model: {exc}") from None
     return profile, config, model_kwargs
 
 
-def _check_model_table(args: argparse.Namespace, name: str) -> None:
-    """The profile's [model] table must build the model (unknown keys, bad widths)."""
-    from sapi_sumo.models.registry import create_model
+def data_folder(args: argparse.Namespace) -> Path:
+    from sapi_sumo.config import ConfigError
 
-    profile, _config_, model_kwargs = _config(args, name)
-    if not name.startswith("sapi") or not model_kwargs:
-        return
-    try:
-        create_model(name, **model_kwargs)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{profile.get('_source')}: model: {exc}") from None
-
-
-def _data(args: argparse.Namespace) -> Path:
-    return args.data or Path("data") / Path(args.profile).stem
-
-
-def _train_one(args: argparse.Namespace, name: str, run: Path) -> dict:
-    """Train model `name` into `run` with the profile's settings for that model.
-
-    The profile's [model] table holds SAPI widths, so only the SAPI family receives it.
-    """
-    from sapi_sumo.train import train
-
-    profile, config, model_kwargs = _config(args, name)
-    data = _data(args)
+    data = args.data or Path("data") / Path(args.profile).stem
     if data.exists() and not data.is_dir():
         raise ConfigError(f"{data}: is a file, expected a dataset folder")
-    log.info("training %s -> %s", name, run)
+    return data
+
+
+def train_one(args: argparse.Namespace, name: str, run_dir: Path) -> dict:
+    """Train model `name` into `run_dir` with the profile's settings for that model."""
+    from sapi_sumo.learn.train import train
+
+    profile, config, model_kwargs = model_settings(args, name)
+    log.info("training %s -> %s", name, run_dir)
     return train(
-        _data(args),
-        run,
+        data_folder(args),
+        run_dir,
         name,
         config,
-        model_kwargs=model_kwargs if name.startswith("sapi") else {},
+        model_kwargs=model_kwargs,
         resume=args.resume,
         overwrite=args.overwrite,
         profile_source=profile.get("_source"),
     )
 
 
-def _report(summary: dict) -> None:
+def report(summary: dict) -> None:
     state = "already trained, kept" if summary.get("skipped") else "trained"
     print(
         f"run: {summary['run_dir']}  ({state}; best val 6 s ADE "
@@ -80,32 +87,8 @@ def _report(summary: dict) -> None:
     )
 
 
-def main(args: argparse.Namespace) -> int:
-    from sapi_sumo.models.registry import create_model
-
-    create_model(args.model)  # an unknown name fails before anything else
-    _check_model_table(args, args.model)
-    run = args.run or Path("runs") / f"{args.model}-{Path(args.profile).stem}"
-    _report(_train_one(args, args.model, run))
-    return 0
-
-
-def train_all(args: argparse.Namespace) -> int:
-    from sapi_sumo.models.registry import create_model, model_names
-
-    names = args.models or model_names()
-    for name in names:  # every model and its settings are checked before the first trains
-        create_model(name)
-        _config(args, name)
-        _check_model_table(args, name)
-    for name in names:
-        run = args.runs_root / f"{name}-{Path(args.profile).stem}"
-        _report(_train_one(args, name, run))
-    return 0
-
-
-def summary(args: argparse.Namespace) -> int:
-    from sapi_sumo.models.registry import model_summary
-
-    print(model_summary(args.model, raster_hw=(args.height_px, args.width_px)))
+def run(args: argparse.Namespace) -> int:
+    model_settings(args, args.model)
+    run_dir = args.run or Path("runs") / f"{args.model}-{Path(args.profile).stem}"
+    report(train_one(args, args.model, run_dir))
     return 0

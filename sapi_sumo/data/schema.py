@@ -50,13 +50,12 @@ from dataclasses import dataclass
 
 import pyarrow as pa
 
+from sapi_sumo.horizon import FUTURE_STEPS, HISTORY_STEPS, STEP_S
+
 SCHEMA_VERSION = 1
-HISTORY_STEPS = 12
-FUTURE_STEPS = 15
-WINDOW_STEPS = HISTORY_STEPS + FUTURE_STEPS
-STEP_S = 0.4
 SPLITS = ("train", "val", "test")
-MOVEMENTS = ("left", "straight", "right", "u_turn", "none")
+MOVEMENT_LABELS = ("left", "straight", "right", "u_turn", "none")
+"""Values of the `movement` column (a scenario's turn shares name only left/straight/right)."""
 METADATA_KEY = b"sapi_sumo"
 
 

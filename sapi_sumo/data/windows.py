@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sapi_sumo.data.schema import FUTURE_STEPS, HISTORY_STEPS, STEP_S, WINDOW_STEPS
-from sapi_sumo.sumo.networks import DIRECTION_TO_MOVEMENT
+from sapi_sumo.horizon import FUTURE_STEPS, HISTORY_STEPS, STEP_S, WINDOW_STEPS
+from sapi_sumo.sumo.intersections import DIRECTION_TO_MOVEMENT
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,1 @@
+"""The model zoo: the contract (base), SAPI, the baselines, and the registry."""

@@ -12,9 +12,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from sapi_sumo.models.sapi import POSITION_SCALE_M, RASTER_CHANNELS, TrajectoryModel
-
-STEP_S = 0.4  # time between two samples, history and future alike
+from sapi_sumo.models.base import POSITION_SCALE_M, RASTER_CHANNELS, TrajectoryModel
 
 
 class PreActBlock(nn.Module):
@@ -168,7 +166,18 @@ class ConstantVelocity(TrajectoryModel):
 
     def forward(self, raster: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
         self.check_inputs(raster, history)
-        k = self.velocity_steps
-        s = history.float()  # (B, m, 2)
-        v = (s[:, -1] - s[:, -1 - k]) / k  # (B, 2), metres per step
-        return s[:, -1:] + self._future_steps * v[:, None]  # (B, n, 2), metres
+        return extrapolate(history, self._future_steps, self.velocity_steps)
+
+
+def extrapolate(
+    history: torch.Tensor, steps: torch.Tensor, velocity_steps: int = 1
+) -> torch.Tensor:
+    """Constant velocity: S[-1] + j * v for future steps j = `steps` (1, n, 1).
+
+    history: (B, m, 2) metres; v = (S[-1] - S[-1 - k]) / k per step with k = velocity_steps.
+    Returns (B, n, 2) metres.
+    """
+    k = velocity_steps
+    s = history.float()  # (B, m, 2)
+    v = (s[:, -1] - s[:, -1 - k]) / k  # (B, 2), metres per step
+    return s[:, -1:] + steps * v[:, None]  # (B, n, 2), metres

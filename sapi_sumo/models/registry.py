@@ -10,6 +10,7 @@ flag and a `config` dict; see `sapi.TrajectoryModel`.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
@@ -17,22 +18,69 @@ import torch
 from torch import nn
 
 from sapi_sumo.config import ConfigError
+from sapi_sumo.models.base import TrajectoryModel
 from sapi_sumo.models.baselines import ConstantVelocity, HistoryLSTM, ResNet34
-from sapi_sumo.models.sapi import SAPI, TrajectoryModel
+from sapi_sumo.models.sapi import SAPI
 
-_REGISTRY: dict[str, Callable[..., TrajectoryModel]] = {
-    "sapi": SAPI,
-    "sapi_no_lra": partial(SAPI, raster_channels=("traffic",)),
-    "sapi_no_traffic": partial(SAPI, raster_channels=("lra",)),
-    "resnet34": ResNet34,
-    "lstm": HistoryLSTM,
-    "constant_velocity": ConstantVelocity,
-}
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A registered model: how to build it and how tables and commands treat it.
+
+    title: its name in tables; paper_rank: its row in the paper's Table I order (constant
+    velocity first, SAPI last); takes_model_table: the profile's [model] table (SAPI widths)
+    goes to its constructor.
+    """
+
+    name: str
+    factory: Callable[..., TrajectoryModel]
+    title: str
+    paper_rank: int
+    takes_model_table: bool = False
+
+
+_SPECS = (
+    ModelSpec("sapi", SAPI, "SAPI", 5, takes_model_table=True),
+    ModelSpec(
+        "sapi_no_lra",
+        partial(SAPI, raster_channels=("traffic",)),
+        "SAPI w/o LRA",
+        3,
+        takes_model_table=True,
+    ),
+    ModelSpec(
+        "sapi_no_traffic",
+        partial(SAPI, raster_channels=("lra",)),
+        "SAPI w/o traffic",
+        4,
+        takes_model_table=True,
+    ),
+    ModelSpec("resnet34", ResNet34, "ResNet34", 2),
+    ModelSpec("lstm", HistoryLSTM, "LSTM", 1),
+    ModelSpec("constant_velocity", ConstantVelocity, "Constant velocity", 0),
+)
+_REGISTRY: dict[str, ModelSpec] = {spec.name: spec for spec in _SPECS}
 
 
 def model_names() -> list[str]:
     """Names accepted by `create_model`, in registration order."""
     return list(_REGISTRY)
+
+
+def model_spec(name: str) -> ModelSpec:
+    """The registry entry of `name`; ConfigError listing the known names otherwise."""
+    if name not in _REGISTRY:
+        raise ConfigError(f"unknown model {name!r}; known models: {', '.join(model_names())}")
+    return _REGISTRY[name]
+
+
+def paper_rank(name: str) -> int:
+    """Row of a model in the paper's table order; unregistered names come last."""
+    return _REGISTRY[name].paper_rank if name in _REGISTRY else len(_REGISTRY)
+
+
+def model_title(name: str) -> str:
+    return _REGISTRY[name].title if name in _REGISTRY else name
 
 
 def create_model(
@@ -49,9 +97,7 @@ def create_model(
     model's `config` starts with `name`, so `create_model(**model.config)` rebuilds it
     (lists, as JSON gives them back, are accepted where tuples are stored).
     """
-    if name not in _REGISTRY:
-        raise ConfigError(f"unknown model {name!r}; known models: {', '.join(model_names())}")
-    model = _REGISTRY[name](
+    model = model_spec(name).factory(
         raster_hw=tuple(raster_hw),
         history_steps=history_steps,
         future_steps=future_steps,

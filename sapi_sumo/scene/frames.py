@@ -8,7 +8,8 @@ Frames:
 - pixel (of the raster, see `RasterConfig`): continuous image coordinates (u, v) with u to the
   right along columns and v down along rows; pixel (row j, col i) covers [i, i+1) x [j, j+1).
   u = W/2 + x/res, v = H - y/res: the target centre sits at (W/2, H), the middle of the
-  image's bottom edge, and row 0 is the far end ahead.
+  image's bottom edge, and row 0 is the far end ahead. Every drawing (renders, frame
+  panels, the world view) maps metres to pixels with `to_canvas_px` and its own anchor.
 """
 
 from __future__ import annotations
@@ -66,12 +67,34 @@ def ego_to_world(
     return ego_to_world_batch(pts, np.asarray(origin_xy_m)[None], np.asarray([heading_rad]))[0]
 
 
-def ego_to_pixel(points_ego_m: np.ndarray, config: RasterConfig) -> np.ndarray:
-    """Ego points (..., 2) in metres to continuous pixel coordinates (u, v) (..., 2)."""
-    pts = np.asarray(points_ego_m, dtype=np.float64)
-    u = config.width_px / 2.0 + pts[..., 0] / config.metres_per_px
-    v = config.height_px - pts[..., 1] / config.metres_per_px
+def to_canvas_px(
+    points_m: np.ndarray, metres_per_px: float, anchor_px: tuple[float, float]
+) -> np.ndarray:
+    """Points (..., 2) of a frame with +y up (ego metres, or world offsets for a north-up
+    view) to continuous pixels (u, v) of an image whose frame origin sits at `anchor_px`:
+    u = anchor_u + x / res, v = anchor_v - y / res (image rows grow downwards)."""
+    pts = np.asarray(points_m, dtype=np.float64)
+    u = anchor_px[0] + pts[..., 0] / metres_per_px
+    v = anchor_px[1] - pts[..., 1] / metres_per_px
     return np.stack([u, v], axis=-1)
+
+
+def from_canvas_px(
+    points_px: np.ndarray, metres_per_px: float, anchor_px: tuple[float, float]
+) -> np.ndarray:
+    """Inverse of `to_canvas_px`: continuous pixels (..., 2) back to metres (..., 2)."""
+    pts = np.asarray(points_px, dtype=np.float64)
+    x = (pts[..., 0] - anchor_px[0]) * metres_per_px
+    y = (anchor_px[1] - pts[..., 1]) * metres_per_px
+    return np.stack([x, y], axis=-1)
+
+
+def ego_to_pixel(points_ego_m: np.ndarray, config: RasterConfig) -> np.ndarray:
+    """Ego points (..., 2) in metres to continuous raster pixels (u, v) (..., 2): the target
+    centre at (W/2, H), the middle of the image's bottom edge."""
+    return to_canvas_px(
+        points_ego_m, config.metres_per_px, (config.width_px / 2.0, config.height_px)
+    )
 
 
 def world_to_pixel_affine(

@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sapi_sumo.scene.frames import ego_to_world
+from sapi_sumo.scene.frames import ego_to_world, to_canvas_px
 from sapi_sumo.scene.raster import RasterConfig, Rasteriser, box_corners
 from sapi_sumo.sumo.netreader import read_lane_graph
 
@@ -102,10 +102,9 @@ def _world_view(
     res = 2.0 * half_extent_m / size_px
     centre = np.array([arrays["x_m"][target], arrays["y_m"][target]])
 
-    def to_px(points_xy_m: np.ndarray) -> np.ndarray:
-        u = size_px / 2.0 + (points_xy_m[..., 0] - centre[0]) / res
-        v = size_px / 2.0 - (points_xy_m[..., 1] - centre[1]) / res
-        return np.rint(np.stack([u, v], axis=-1) * 16).astype(np.int32)
+    def to_px(points_xy_m: np.ndarray) -> np.ndarray:  # north-up, the target in the middle
+        uv = to_canvas_px(points_xy_m - centre, res, (size_px / 2.0, size_px / 2.0))
+        return np.rint(uv * 16).astype(np.int32)
 
     view = np.zeros((size_px, size_px, 3), np.uint8)
     for lane in rasteriser.graph.lanes.values():

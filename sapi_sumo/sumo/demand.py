@@ -20,8 +20,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from sapi_sumo.config import ConfigError, Scenario
-from sapi_sumo.sumo.networks import Intersection, find_intersections, read_net
+from sapi_sumo.config import ConfigError
+from sapi_sumo.sumo.intersections import Intersection, find_intersections
+from sapi_sumo.sumo.netreader import LaneGraph, read_lane_graph
+from sapi_sumo.sumo.scenario import Scenario
 
 
 @dataclass(frozen=True)
@@ -38,7 +40,7 @@ def shipped_flows(
     scenario: Scenario, net_path: Path, factor: float, junction_id: str | None = None
 ) -> list[Flow]:
     """Flows for a scenario whose approaches name legs (W, E, ...) of one intersection."""
-    intersections = find_intersections(net_path)
+    intersections = find_intersections(read_lane_graph(net_path))
     if junction_id is not None:
         intersections = [i for i in intersections if i.junction_id == junction_id]
     if len(intersections) != 1:
@@ -83,13 +85,17 @@ def generic_flows(
     net_path: Path, vehicles_per_hour: float, seed: int, sinks_per_source: int = 3
 ) -> list[Flow]:
     """Flows for any network: fringe sources to reachable fringe sinks through intersections."""
-    net = read_net(net_path)
-    intersections: list[Intersection] = find_intersections(net_path)
+    graph = read_lane_graph(net_path)
+    intersections: list[Intersection] = find_intersections(graph)
     if not intersections:
         raise ConfigError(f"{net_path}: no junction with three or more legs found")
-    edges = [e for e in net.getEdges() if not e.isSpecial() and e.allows("passenger")]
-    sources = sorted((e for e in edges if not _has_real_incoming(e)), key=lambda e: e.getID())
-    sinks = sorted((e for e in edges if not _has_real_outgoing(e)), key=lambda e: e.getID())
+    edges = [
+        e for e in graph.edges.values() if not e.is_special and graph.allows(e.edge_id, "passenger")
+    ]
+    sources = sorted(
+        (e for e in edges if not _has_real_incoming(graph, e)), key=lambda e: e.edge_id
+    )
+    sinks = sorted((e for e in edges if not _has_real_outgoing(graph, e)), key=lambda e: e.edge_id)
     if not sources or not sinks:
         raise ConfigError(f"{net_path}: no fringe edges to place demand on")
     rng = random.Random(seed)
@@ -97,21 +103,16 @@ def generic_flows(
     for source in sources:
         candidates = [s for s in sinks if s is not source]
         rng.shuffle(candidates)
-        chosen = []
-        for sink in candidates:
-            path, _cost = net.getShortestPath(source, sink, vClass="passenger")
-            if path and len(path) > 1:
-                chosen.append(sink)
-            if len(chosen) == sinks_per_source:
-                break
+        reachable = _reachable(graph, source.edge_id, "passenger")
+        chosen = [s for s in candidates if s.edge_id in reachable][:sinks_per_source]
         for sink in chosen:
             flows.append(
                 Flow(
-                    f"{source.getID()}__{sink.getID()}",
-                    source.getID(),
-                    sink.getID(),
+                    f"{source.edge_id}__{sink.edge_id}",
+                    source.edge_id,
+                    sink.edge_id,
                     vehicles_per_hour / len(chosen),
-                    source.getID(),
+                    source.edge_id,
                     "any",
                 )
             )
@@ -120,14 +121,27 @@ def generic_flows(
     return flows
 
 
-def _has_real_incoming(edge) -> bool:
-    back = edge.getToNode()
-    return any(e.getFromNode() is not back for e in edge.getIncoming() if not e.isSpecial())
+def _reachable(graph: LaneGraph, start: str, vclass: str) -> set[str]:
+    """Edges a `vclass` vehicle can reach from edge `start` (not counting `start` itself)."""
+    seen: set[str] = set()
+    stack = [start]
+    while stack:
+        for to_edge, _direction in graph.edges[stack.pop()].outgoing:
+            if to_edge not in seen and graph.allows(to_edge, vclass):
+                seen.add(to_edge)
+                stack.append(to_edge)
+    seen.discard(start)
+    return seen
 
 
-def _has_real_outgoing(edge) -> bool:
-    back = edge.getFromNode()
-    return any(e.getToNode() is not back for e in edge.getOutgoing() if not e.isSpecial())
+def _has_real_incoming(graph: LaneGraph, edge) -> bool:
+    """Some edge leads into `edge` other than a U-turn from its own far end."""
+    return any(graph.edges[e].from_node != edge.to_node for e in edge.incoming)
+
+
+def _has_real_outgoing(graph: LaneGraph, edge) -> bool:
+    """`edge` leads on to some edge other than a U-turn back to its own start."""
+    return any(graph.edges[e].to_node != edge.from_node for e, _ in edge.outgoing)
 
 
 def write_routes(path: Path, scenario: Scenario, flows: list[Flow], end_s: float) -> None:

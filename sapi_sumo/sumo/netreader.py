@@ -1,7 +1,9 @@
-"""Read a SUMO `.net.xml` into plain Python/numpy dataclasses (the only sumolib user in scene work).
+"""The one reader of SUMO networks: a `.net.xml[.gz]` into plain Python/numpy dataclasses.
 
-Nothing from sumolib leaks out: the returned `LaneGraph` holds lanes, connections and junctions
-as frozen dataclasses with world coordinates in metres (the network's own x/y frame).
+Every part of the package that needs a network (intersections and legs, demand, the lane
+graph of the LRA, drawings) reads it here, once per process and file. Nothing from sumolib
+leaks out: a `LaneGraph` holds edges, lanes, connections (with their traffic-light link) and
+junctions as frozen dataclasses with world coordinates in metres (the network's own frame).
 
 sumolib 1.28 does not read the `changeLeft` / `changeRight` lane attributes, so they are parsed
 here directly from the XML (absent attribute = every class may change).
@@ -68,14 +70,16 @@ class Connection:
     to_lane: str
     via_lane: str | None
     direction: str
+    tls_id: str | None = None  # the traffic light controlling it, if any
+    link_index: int | None = None  # its index in that light's state string
 
 
 @dataclass(frozen=True)
 class Junction:
-    """A (non-internal) junction; x_m/y_m its centre in world metres.
+    """A (non-internal) junction (SUMO node); x_m/y_m its centre in world metres.
 
-    incoming/outgoing: normal (non-internal) edge ids. n_legs: distinct neighbouring junctions
-    reached over those edges (an in/out pair on one road counts once); >= 3 = intersection.
+    incoming/outgoing: normal edge ids ending / starting here. Whether it is an intersection,
+    and with which legs, is `sumo.intersections.find_intersections`' business.
     """
 
     junction_id: str
@@ -84,7 +88,32 @@ class Junction:
     y_m: float
     incoming: tuple[str, ...]
     outgoing: tuple[str, ...]
-    n_legs: int
+
+
+@dataclass(frozen=True, eq=False)
+class Edge:
+    """One edge (a road in one direction, or a junction-internal piece).
+
+    function: SUMO's edge function: "" for a normal edge, "internal", "connector", ...
+    shape_xy_m: (P, 2) the edge's polyline in driving direction.
+    incoming / outgoing: normal edges connected to it, each (edge id, SUMO dir) for outgoing,
+        in the network file's order.
+    """
+
+    edge_id: str
+    from_node: str
+    to_node: str
+    function: str
+    lane_ids: tuple[str, ...]
+    shape_xy_m: np.ndarray
+    length_m: float
+    incoming: tuple[str, ...]
+    outgoing: tuple[tuple[str, str], ...]
+
+    @property
+    def is_special(self) -> bool:
+        """Not a normal road edge (internal, connector, crossing, walking area)."""
+        return self.function != ""
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,14 +126,15 @@ class LaneGraph:
     junctions: dict[str, Junction]
     # (from_lane, to_lane) -> dir, also (from_lane, via_lane) -> dir for connections with a via.
     directions: dict[tuple[str, str], str]
+    edges: dict[str, Edge]
 
     def direction(self, from_lane: str, to_lane: str) -> str | None:
         """SUMO's connection direction between two lanes, or None if they are not connected."""
         return self.directions.get((from_lane, to_lane))
 
-    def intersections(self, min_legs: int = 3) -> list[Junction]:
-        """Junctions with at least `min_legs` legs."""
-        return [j for j in self.junctions.values() if j.n_legs >= min_legs]
+    def allows(self, edge_id: str, vclass: str) -> bool:
+        """Whether any lane of the edge allows `vclass`."""
+        return any(self.lanes[lane].allows(vclass) for lane in self.edges[edge_id].lane_ids)
 
 
 def read_lane_graph(net_path: str | Path) -> LaneGraph:
@@ -115,7 +145,7 @@ def read_lane_graph(net_path: str | Path) -> LaneGraph:
     """
     path = Path(net_path).resolve()
     if not path.is_file():
-        raise ConfigError(f"{path}: SUMO network not found")
+        raise ConfigError(f"{path}: network file not found")
     stat = path.stat()
     return _read_cached(str(path), stat.st_mtime_ns, stat.st_size)
 
@@ -127,10 +157,10 @@ def _read_cached(path: str, mtime_ns: int, size: int) -> LaneGraph:
         net = _read_sumolib(path)
     except Exception as err:  # sumolib and expat raise many kinds; report one line
         reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-        raise ConfigError(f"{path}: malformed SUMO network ({reason})") from err
+        raise ConfigError(f"{path}: not a valid SUMO network ({reason})") from err
     graph = _convert(path, net, change)
-    if not graph.lanes:
-        raise ConfigError(f"{path}: malformed SUMO network (no lanes)")
+    if not graph.lanes or not any(not e.is_special for e in graph.edges.values()):
+        raise ConfigError(f"{path}: not a valid SUMO network (no lanes)")
     return graph
 
 
@@ -176,7 +206,10 @@ def _convert(path: str, net, change) -> LaneGraph:
                 to_id = con.getToLane().getID()
                 via = con.getViaLaneID() or None
                 direction = con.getDirection()
-                connections.append(Connection(lane_id, to_id, via, direction))
+                tls = con.getTLSID() or None
+                index = con.getTLLinkIndex() if tls else None
+                link = None if index is None or index < 0 else int(index)
+                connections.append(Connection(lane_id, to_id, via, direction, tls, link))
                 directions[(lane_id, to_id)] = direction
                 if via is not None:
                     directions[(lane_id, via)] = direction
@@ -202,19 +235,32 @@ def _convert(path: str, net, change) -> LaneGraph:
             )
     junctions = {}
     for node in net.getNodes():
-        incoming = [e for e in node.getIncoming() if e.getFunction() != "internal"]
-        outgoing = [e for e in node.getOutgoing() if e.getFunction() != "internal"]
-        neighbours = {e.getFromNode().getID() for e in incoming}
-        neighbours |= {e.getToNode().getID() for e in outgoing}
-        neighbours.discard(node.getID())
         x_m, y_m = node.getCoord()[:2]
         junctions[node.getID()] = Junction(
             junction_id=node.getID(),
             type=node.getType(),
             x_m=float(x_m),
             y_m=float(y_m),
-            incoming=tuple(e.getID() for e in incoming),
-            outgoing=tuple(e.getID() for e in outgoing),
-            n_legs=len(neighbours),
+            incoming=tuple(e.getID() for e in node.getIncoming() if not e.isSpecial()),
+            outgoing=tuple(e.getID() for e in node.getOutgoing() if not e.isSpecial()),
         )
-    return LaneGraph(path, lanes, tuple(connections), junctions, directions)
+    edges = {}
+    for edge in net.getEdges(withInternal=True):
+        outgoing = [
+            (to.getID(), con.getDirection())
+            for to, cons in edge.getOutgoing().items()
+            if not to.isSpecial()
+            for con in cons
+        ]
+        edges[edge.getID()] = Edge(
+            edge_id=edge.getID(),
+            from_node=edge.getFromNode().getID(),
+            to_node=edge.getToNode().getID(),
+            function=edge.getFunction(),
+            lane_ids=tuple(lane.getID() for lane in edge.getLanes()),
+            shape_xy_m=np.asarray(edge.getShape(), dtype=np.float64)[:, :2],
+            length_m=float(edge.getLength()),
+            incoming=tuple(e.getID() for e in edge.getIncoming() if not e.isSpecial()),
+            outgoing=tuple(outgoing),
+        )
+    return LaneGraph(path, lanes, tuple(connections), junctions, directions, edges)

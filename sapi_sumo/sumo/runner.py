@@ -27,18 +27,39 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from sapi_sumo.config import ConfigError, Scenario, to_dict
+from sapi_sumo.config import ConfigError, to_dict
 from sapi_sumo.io import FolderKind, temp_path
 from sapi_sumo.parallel import run_tasks
 from sapi_sumo.sumo.binaries import binary, sumo_version
+from sapi_sumo.sumo.build import resolve_network
 from sapi_sumo.sumo.convert import sumo_pose_to_centre
 from sapi_sumo.sumo.demand import generic_flows, shipped_flows, write_routes
-from sapi_sumo.sumo.networks import resolve_network
+from sapi_sumo.sumo.scenario import Scenario
 
 # The files of a run folder, all written by `run_simulation`.
 RUN_FILES = ("tracks.parquet", "signals.parquet", "events.parquet", "routes.rou.xml", "run.json")
 # `simulate --out`: a folder of run folders.
 TRACKS_FOLDER = FolderKind("tracks", tuple(f"*/{name}" for name in RUN_FILES))
+
+# What the recording loop collects per (step, vehicle): SUMO's raw pose (front bumper, angle
+# in navigational degrees), converted once to TRACK_SCHEMA's centre and math heading.
+_RAW_COLUMNS = (
+    "time_s",
+    "vehicle_id",
+    "front_x_m",
+    "front_y_m",
+    "angle_deg",
+    "speed_mps",
+    "accel_mps2",
+    "length_m",
+    "width_m",
+    "vclass",
+    "vtype",
+    "lane_id",
+    "lane_index",
+    "lane_pos_m",
+    "edge_id",
+)
 
 TRACK_SCHEMA = pa.schema(
     [
@@ -222,7 +243,7 @@ class _Recording:
     """Column buffers of one run."""
 
     def __init__(self) -> None:
-        self.cols: dict[str, list] = {name: [] for name in TRACK_SCHEMA.names}
+        self.cols: dict[str, list] = {name: [] for name in _RAW_COLUMNS}
         self.signals: list[tuple[float, str, str]] = []
         self.teleports: list[tuple[float, str]] = []
         self.collisions: list[tuple[float, str]] = []
@@ -231,9 +252,9 @@ class _Recording:
     def tracks_table(self) -> pa.Table:
         c = self.cols
         x, y, heading = sumo_pose_to_centre(
-            np.asarray(c["x_m"]),
-            np.asarray(c["y_m"]),
-            np.asarray(c["heading_rad"]),
+            np.asarray(c["front_x_m"]),
+            np.asarray(c["front_y_m"]),
+            np.asarray(c["angle_deg"]),
             np.asarray(c["length_m"]),
         )
         arrays = dict(c, x_m=x, y_m=y, heading_rad=heading)
@@ -300,9 +321,9 @@ def _simulate(scenario: Scenario, options: list[str], record: bool) -> _Recordin
                 x, y = veh.getPosition(vid)
                 c["time_s"].append(now)
                 c["vehicle_id"].append(vid)
-                c["x_m"].append(x)
-                c["y_m"].append(y)
-                c["heading_rad"].append(veh.getAngle(vid))  # navigational deg; converted later
+                c["front_x_m"].append(x)
+                c["front_y_m"].append(y)
+                c["angle_deg"].append(veh.getAngle(vid))  # navigational degrees
                 c["speed_mps"].append(veh.getSpeed(vid))
                 c["accel_mps2"].append(veh.getAcceleration(vid))
                 c["length_m"].append(info[0])

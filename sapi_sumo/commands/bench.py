@@ -1,4 +1,4 @@
-"""`make bench`: measured figures for every stage, printed as a table.
+"""`sapi-sumo bench` (`make bench`): measured figures for every stage, printed as a table.
 
 Each benchmark is a function returning {figure name: value}; `--only` picks some. Speed and
 size targets live here as printed figures with their goals, never in timed tests.
@@ -13,9 +13,11 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from sapi_sumo.config import load_scenario, replace
+from sapi_sumo.config import replace
 from sapi_sumo.sumo.runner import RunSpec, run_simulation
+from sapi_sumo.sumo.scenario import load_scenario
 
+HELP = "print measured speed and size figures of every stage"
 log = logging.getLogger(__name__)
 BENCHES: dict[str, Callable[[Path], dict[str, str]]] = {}
 _SHARED: dict[str, Path] = {}  # a dataset made by one benchmark, reused by the later ones
@@ -25,7 +27,8 @@ def _dataset(work: Path) -> Path:
     """The default-profile dataset of this bench run (built here if `dataset` did not run)."""
     if "data" not in _SHARED:
         from sapi_sumo.config import load_profile
-        from sapi_sumo.data.builder import build_dataset, dataset_config
+        from sapi_sumo.data.builder import build_dataset
+        from sapi_sumo.data.config import dataset_config
 
         build_dataset(
             dataset_config(load_profile("default")), work / "data", workers=2, profile="default"
@@ -73,16 +76,15 @@ def bench_raster(work: Path) -> dict[str, str]:
     at high density, on one core (OpenCV and numpy single-threaded), cold LRA cache."""
     import cv2
     import numpy as np
-    import pyarrow.parquet as pq
 
+    from sapi_sumo.data.tracks import read_run
     from sapi_sumo.scene.raster import RasterConfig, Rasteriser
+    from sapi_sumo.sumo.build import build_network
     from sapi_sumo.sumo.netreader import read_lane_graph
-    from sapi_sumo.sumo.networks import build_network
 
     s = replace(load_scenario("four_leg_signalised"), warmup_s=120.0, duration_s=120.0)
     run_simulation(RunSpec(s, "high", 0, work / "run"))
-    cols = pq.read_table(work / "run" / "tracks.parquet").to_pydict()
-    arrays = {k: np.asarray(v) for k, v in cols.items()}
+    arrays = read_run(work / "run").columns
     cv2.setNumThreads(1)
     rasteriser = Rasteriser(read_lane_graph(build_network("four_leg_signalised")), RasterConfig())
     time_s = arrays["time_s"]
@@ -120,8 +122,10 @@ def bench_dataset(work: Path) -> dict[str, str]:
     import torch
 
     from sapi_sumo.config import load_profile
-    from sapi_sumo.data.builder import build_dataset, dataset_config
-    from sapi_sumo.data.reader import make_loader, open_dataset
+    from sapi_sumo.data.builder import build_dataset
+    from sapi_sumo.data.config import dataset_config
+    from sapi_sumo.data.manifest import open_dataset
+    from sapi_sumo.data.stream import make_loader
 
     config = dataset_config(load_profile("default"))
     t0 = time.perf_counter()
@@ -164,10 +168,10 @@ def bench_train(work: Path) -> dict[str, str]:
 
     import torch
 
-    from sapi_sumo.data.reader import make_loader, open_dataset
-    from sapi_sumo.losses import huber_loss
+    from sapi_sumo.data.manifest import open_dataset
+    from sapi_sumo.data.stream import make_loader
+    from sapi_sumo.learn.loss import huber_loss
     from sapi_sumo.models.registry import count_parameters, create_model, model_names
-    from sapi_sumo.train import measure_loader_ratio
 
     info = open_dataset(_dataset(work))
     batch = next(iter(make_loader(info, "train", 64, shuffle=True, seed=0)))
@@ -208,7 +212,8 @@ def bench_eval(work: Path) -> dict[str, str]:
     """SAPI evaluation rate on CPU over the default test split: model time, batch 256."""
     import torch
 
-    from sapi_sumo.data.reader import make_loader, open_dataset
+    from sapi_sumo.data.manifest import open_dataset
+    from sapi_sumo.data.stream import make_loader
     from sapi_sumo.models.registry import create_model
 
     info = open_dataset(_dataset(work))
@@ -228,11 +233,90 @@ def bench_eval(work: Path) -> dict[str, str]:
     }
 
 
-def main(args: argparse.Namespace) -> int:
+def measure_loader_ratio(
+    data_dir: str | Path,
+    model_name: str = "sapi",
+    batches: int = 20,
+    *,
+    batch_size: int = 64,
+    workers: int = 0,
+    warmup_batches: int = 3,
+    device: str = "auto",
+) -> dict[str, float]:
+    """Seconds per training step fed by the real loader vs by the same batches in memory.
+
+    Returns {"real_s_per_step", "memory_s_per_step", "ratio"}; ratio = memory / real, so 1.0
+    means the loader costs nothing and < 0.9 means it holds training back by over 10 %.
+    """
+    from collections.abc import Iterable, Mapping
+    from itertools import islice
+
+    import torch
+    from tqdm import tqdm
+
+    from sapi_sumo.config import ConfigError
+    from sapi_sumo.data.manifest import open_dataset
+    from sapi_sumo.data.stream import make_loader
+    from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
+    from sapi_sumo.learn.loss import huber_loss
+    from sapi_sumo.models.registry import create_model
+
+    dataset, dev = open_dataset(data_dir), resolve_device(device)
+    seed_everything(0)
+    model = create_model(model_name, raster_hw=dataset.raster_hw).to(dev).train()
+    if not model.requires_training:
+        raise ConfigError(f"{model_name}: has no parameters to train, nothing to time")
+    optimizer = torch.optim.AdamW(model.parameters(), lr=1e-4)
+
+    def step_on(batch: Mapping[str, torch.Tensor]) -> None:
+        raster, history, future = to_device(batch, dev)
+        loss = huber_loss(model(raster, history), future)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+
+    def timed(source: Iterable[Mapping[str, torch.Tensor]]) -> float:
+        iterator = iter(source)
+        for batch in islice(iterator, warmup_batches):
+            step_on(batch)
+        if dev.type == "cuda":
+            torch.cuda.synchronize()
+        started, count = time.perf_counter(), 0
+        for batch in tqdm(islice(iterator, batches), total=batches, desc="timing", leave=False):
+            step_on(batch)
+            count += 1
+        if dev.type == "cuda":
+            torch.cuda.synchronize()
+        return (time.perf_counter() - started) / max(count, 1)
+
+    loader = make_loader(dataset, "train", batch_size, shuffle=True, seed=0, workers=workers)
+    held = list(
+        islice(
+            make_loader(dataset, "train", batch_size, shuffle=True, seed=0),
+            warmup_batches + batches,
+        )
+    )
+    memory = timed(held)
+    real = timed(loader)
+    return {
+        "real_s_per_step": real,
+        "memory_s_per_step": memory,
+        "ratio": memory / real,
+        "batches": float(min(batches, len(held) - warmup_batches)),
+    }
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--only", action="append", default=None, help="run only this benchmark")
+
+
+def run(args: argparse.Namespace) -> int:
+    from sapi_sumo.config import ConfigError
+
     names = args.only or list(BENCHES)
     unknown = [n for n in names if n not in BENCHES]
     if unknown:
-        raise SystemExit(f"unknown benchmark(s) {unknown}; known: {', '.join(BENCHES)}")
+        raise ConfigError(f"--only: unknown benchmark(s) {unknown}; known: {', '.join(BENCHES)}")
     rows = []
     with tempfile.TemporaryDirectory(prefix="sapi-bench-") as tmp:
         for name in names:

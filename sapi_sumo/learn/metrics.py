@@ -16,19 +16,7 @@ from typing import Any
 
 import numpy as np
 
-STEP_S = 0.4
-"""Time between two trajectory steps, seconds (paper: 0.4 s)."""
-
-FUTURE_STEPS = 15
-"""Prediction horizon in steps (paper: n = 15, i.e. 6 s)."""
-
-# Future step k (0-based) lies (k + 1) * STEP_S seconds after the last history step, so the
-# step at t seconds has index round(t / STEP_S) - 1: 4 s -> 10 - 1 = 9, 6 s -> 15 - 1 = 14.
-STEP_4S = round(4.0 / STEP_S) - 1
-"""Index of the future step 4 s ahead (9, the 10th future step)."""
-
-STEP_6S = round(6.0 / STEP_S) - 1
-"""Index of the future step 6 s ahead (14, the last of FUTURE_STEPS)."""
+from sapi_sumo.horizon import FUTURE_STEPS, STEP_4S, STEP_6S
 
 MISS_THRESHOLD_M = 2.0
 """Default miss distance at 6 s, metres."""

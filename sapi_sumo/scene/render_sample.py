@@ -1,60 +1,69 @@
-"""Scenario renders for the evaluation report: one bird's-eye image per example sample.
+"""Bird's-eye render of one sample in its own frame: lanes, traffic, history, truth, predictions.
 
-    examples = pick_examples(meta, future_xy_m=gt)          # {"straight": 17, "turning": 3, ...}
-    scene = load_scene(data_dir, run_id, time_s)            # lanes + vehicles, or None
     image = render_scenario(origin_xy_m=..., heading_rad=..., history_xy_m=..., ...)
 
 A render is drawn in the sample frame (the target's ego frame at the last history step:
 +x right, +y forward), target at the bottom-middle heading up, `ViewConfig.ahead_m` ahead.
 Background: the network's lanes (white = the target's direction, grey = the others) and
-the other vehicles at that time as boxes of their real size coloured by speed, read from the
-dataset's `tracks/<run_id>/` folder. Without it (a dataset copied without tracks) the
-background is the sample's own last-step rasters: LRA light grey, traffic red.
-On top: the target (yellow), its faded history, the true future (green), the model's
+the other vehicles at that time as boxes of their real size coloured by speed (a `Scene`).
+Without one the background is the sample's own last-step rasters: LRA light grey, traffic
+red. On top: the target (yellow), its faded history, the true future (green), the model's
 prediction (magenta) and the constant-velocity prediction (orange, dashed).
 """
 
 from __future__ import annotations
 
-import json
-import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
-import pyarrow.parquet as pq
 
-from sapi_sumo.data.reader import DatasetInfo
-from sapi_sumo.scene.frames import world_to_ego
+from sapi_sumo.scene.frames import from_canvas_px, to_canvas_px, world_to_ego
 from sapi_sumo.scene.raster import box_corners
 from sapi_sumo.sumo.netreader import read_lane_graph
 
-log = logging.getLogger(__name__)
-
-EXAMPLE_KINDS = ("straight", "turning", "lane_change", "stopping")
-MOVING_MPS = 3.0
-"""A target faster than this at the last history step counts as moving."""
-CLEAR_TURN_M = 10.0
-"""A turning example's true 6 s point lies at least this far sideways, when one does."""
-
-TRACK_COLUMNS = ("vehicle_id", "x_m", "y_m", "heading_rad", "speed_mps", "length_m", "width_m")
 DEFAULT_SIZE_M = (4.6, 1.8)  # length, width of a target missing from the tracks
+
+
 _SHIFT = 4  # cv2 fixed-point bits
+
+
 _FIX = float(1 << _SHIFT)
+
 
 # BGR colours
 BACKGROUND = (52, 52, 52)
+
+
 LANE_SAME = (228, 228, 228)
+
+
 LANE_OTHER = (125, 125, 125)
+
+
 TARGET = (0, 215, 255)
+
+
 FUTURE = (40, 170, 40)
+
+
 PREDICTION = (200, 0, 200)
+
+
 CONSTANT_VELOCITY = (0, 120, 255)
+
+
 OUTLINE = (20, 20, 20)
+
+
 HEADER_BG = (30, 30, 30)
+
+
 HEADER_TEXT = (240, 240, 240)
+
+
 _SPEED_STOPS = ((40, 40, 220), (150, 160, 40), (200, 70, 0))  # red (stopped) -> teal -> blue
 
 
@@ -83,10 +92,8 @@ class ViewConfig:
 
     def to_px(self, points_ego_m: np.ndarray) -> np.ndarray:
         """Ego points (..., 2) metres -> continuous canvas pixels (u right, v down)."""
-        pts = np.asarray(points_ego_m, dtype=np.float64)
-        u = self.half_width_m / self.metres_per_px + pts[..., 0] / self.metres_per_px
-        v = (self.ahead_m - pts[..., 1]) / self.metres_per_px
-        return np.stack([u, v], axis=-1)
+        anchor = (self.half_width_m / self.metres_per_px, self.ahead_m / self.metres_per_px)
+        return to_canvas_px(points_ego_m, self.metres_per_px, anchor)
 
 
 @dataclass(frozen=True)
@@ -101,120 +108,11 @@ class Scene:
     vehicles: dict[str, np.ndarray]
 
 
-# --------------------------------------------------------------------------------------------
-# Choosing examples
-
-
-def _median_pick(candidates: np.ndarray, score: np.ndarray) -> int:
-    """The candidate whose score is the median among the candidates (ties: first)."""
-    order = candidates[np.argsort(score[candidates], kind="stable")]
-    return int(order[(len(order) - 1) // 2])
-
-
-def pick_examples(
-    meta: Mapping[str, np.ndarray], future_xy_m: np.ndarray | None = None
-) -> dict[str, int]:
-    """One sample index per example kind, chosen by the simulator's labels.
-
-    Kinds (a kind without a candidate is left out):
-        straight: movement "straight", no stop and no lane change ahead, moving.
-        turning: movement "left" or "right", moving; with `future_xy_m`, among those whose
-            true 6 s point lies >= CLEAR_TURN_M sideways the median such offset (a clear but
-            typical turn; the largest offset when none does), else the median speed.
-        lane_change: lane_change_future, moving when any such sample moves.
-        stopping: stops_future and moving (stopping for traffic, a sign or a light).
-    Otherwise, among candidates the sample of median speed is taken (deterministic).
-
-    Args:
-        meta: columns of the split (N,): movement, speed_mps, lane_change_future,
-            stops_future.
-        future_xy_m: (N, 15, 2) true futures in the sample frame, or None.
-    """
-    movement = np.asarray(meta["movement"]).astype(str)
-    speed = np.asarray(meta["speed_mps"], dtype=np.float64)
-    lane_change = np.asarray(meta["lane_change_future"], dtype=bool)
-    stops = np.asarray(meta["stops_future"], dtype=bool)
-    moving = speed > MOVING_MPS
-    masks = {
-        "straight": (movement == "straight") & ~stops & ~lane_change & moving,
-        "turning": np.isin(movement, ("left", "right")) & moving,
-        "lane_change": lane_change & moving if (lane_change & moving).any() else lane_change,
-        "stopping": stops & moving,
-    }
-    picked: dict[str, int] = {}
-    for kind in EXAMPLE_KINDS:
-        candidates = np.flatnonzero(masks[kind])
-        if not len(candidates):
-            continue
-        if kind == "turning" and future_xy_m is not None:
-            sideways = np.abs(np.asarray(future_xy_m, dtype=np.float64)[:, -1, 0])
-            clear = candidates[sideways[candidates] >= CLEAR_TURN_M]
-            if len(clear):
-                picked[kind] = _median_pick(clear, sideways)
-            else:
-                picked[kind] = int(candidates[int(np.argmax(sideways[candidates]))])
-        else:
-            picked[kind] = _median_pick(candidates, speed)
-    return picked
-
-
-# --------------------------------------------------------------------------------------------
-# Reading what a render needs
-
-
-def load_scene(data_dir: str | Path, run_id: str, time_s: float) -> Scene | None:
-    """Lanes of the run's network and every vehicle at `time_s`, or None if unavailable.
-
-    Reads DATA/tracks/<run_id>/run.json ("network_file") and tracks.parquet. A missing
-    folder, network or time gives None (and a warning), so the caller draws rasters instead.
-    """
-    folder = Path(data_dir) / "tracks" / run_id
-    tracks, run_json = folder / "tracks.parquet", folder / "run.json"
-    if not tracks.is_file() or not run_json.is_file():
-        log.warning("%s: no tracks; renders fall back to the sample's rasters", folder)
-        return None
-    network = Path(json.loads(run_json.read_text()).get("network_file", ""))
-    try:
-        graph = read_lane_graph(network)
-    except ValueError as exc:
-        log.warning("%s: %s; renders fall back to the sample's rasters", run_json, exc)
-        return None
-    table = pq.read_table(
-        tracks,
-        columns=list(TRACK_COLUMNS),
-        filters=[("time_s", ">=", time_s - 0.05), ("time_s", "<=", time_s + 0.05)],
-    )
-    if table.num_rows == 0:
-        log.warning("%s: no vehicle at t = %.1f s; renders fall back to rasters", tracks, time_s)
-        return None
-    vehicles = {c: table.column(c).to_numpy() for c in TRACK_COLUMNS if c != "vehicle_id"}
-    vehicles["vehicle_id"] = np.asarray(table.column("vehicle_id").to_pylist(), dtype=str)
+def scene_at(network_file: Path, vehicles: dict[str, np.ndarray]) -> Scene:
+    """The Scene of a render: every lane of the network, and the given vehicles."""
+    graph = read_lane_graph(network_file)
     lanes = tuple((lane.shape_xy_m, lane.width_m) for lane in graph.lanes.values())
-    return Scene(lanes=lanes, vehicles=vehicles)
-
-
-def read_sample_raster(dataset: DatasetInfo, split: str, index: int) -> np.ndarray:
-    """The (12, 2, H, W) uint8 raster of sample `index` of `split` (reads one shard)."""
-    offset = 0
-    for shard in dataset.split_shards(split):
-        if index < offset + shard.rows:
-            column = pq.read_table(shard.path, columns=["raster"]).column("raster")
-            raw = column[index - offset].as_py()
-            return np.frombuffer(raw, dtype=np.uint8).reshape(dataset.raster_shape).copy()
-        offset += shard.rows
-    raise IndexError(f"sample {index} out of range for split {split!r} ({offset} samples)")
-
-
-def constant_velocity_xy(history_xy_m: np.ndarray, future_steps: int = 15) -> np.ndarray:
-    """Constant-velocity futures (N, future_steps, 2) from histories (N, m, 2), last-step v."""
-    history = np.asarray(history_xy_m, dtype=np.float64)
-    velocity = history[:, -1] - history[:, -2]  # (N, 2) metres per step
-    steps = np.arange(1, future_steps + 1, dtype=np.float64)[None, :, None]
-    return history[:, -1:] + steps * velocity[:, None]
-
-
-# --------------------------------------------------------------------------------------------
-# Drawing
+    return Scene(lanes=lanes, vehicles=dict(vehicles))
 
 
 def speed_colour(speed_mps: float, max_speed_mps: float = 15.0) -> tuple[int, int, int]:
@@ -309,11 +207,12 @@ def _raster_background(
     colour[cars] = np.stack(
         [np.full(cars.sum(), 40), np.full(cars.sum(), 40), traffic[cars]], axis=1
     ).astype(np.uint8)
-    # raster pixel centre (u_r + .5, v_r + .5) in ego: x = (u_r + .5 - W/2) * res, y = (H - v_r - .5) * res
-    k = raster_metres_per_px / view.metres_per_px
-    c_u = view.half_width_m / view.metres_per_px - w_r / 2 * k
-    c_v = view.ahead_m / view.metres_per_px - h_r * k
-    affine = np.array([[k, 0.0, c_u + 0.5 * k - 0.5], [0.0, k, c_v + 0.5 * k - 0.5]])
+    # OpenCV's integer pixel i is the centre i + 0.5 of our continuous coordinates: map three
+    # raster pixel centres to ego metres and on to the canvas, and warp with that affine.
+    src = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    ego = from_canvas_px(src + 0.5, raster_metres_per_px, (w_r / 2.0, float(h_r)))
+    dst = view.to_px(ego) - 0.5
+    affine = cv2.getAffineTransform(src.astype(np.float32), dst.astype(np.float32))
     height, width = view.canvas_hw
     return cv2.warpAffine(
         colour, affine, (width, height), flags=cv2.INTER_NEAREST, borderValue=BACKGROUND
@@ -416,14 +315,26 @@ def render_scenario(
     return np.vstack([header, canvas])
 
 
-__all__ = [
-    "EXAMPLE_KINDS",
-    "Scene",
-    "ViewConfig",
-    "constant_velocity_xy",
-    "load_scene",
-    "pick_examples",
-    "read_sample_raster",
-    "render_scenario",
-    "speed_colour",
-]
+def raster_panel(
+    frame: np.ndarray, history: np.ndarray, future: np.ndarray, metres_per_px: float, scale: int = 3
+) -> np.ndarray:
+    """One raster step (2, H, W) as BGR (LRA grey, traffic red) with the sample's history
+    (blue) and true future (green) drawn on it, `scale` times enlarged."""
+    _, h, w = frame.shape
+    img = np.zeros((h, w, 3), np.uint8)
+    img[..., 0] = img[..., 1] = img[..., 2] = frame[0] // 3
+    img[..., 2] = np.maximum(img[..., 2], frame[1])
+    img = cv2.resize(img, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)
+
+    def px(xy: np.ndarray) -> np.ndarray:
+        uv = to_canvas_px(xy, metres_per_px / scale, (w / 2 * scale, h * scale))
+        return np.round(uv).astype(np.int32)
+
+    cv2.polylines(img, [px(history)], False, (255, 160, 60), 2, cv2.LINE_AA)
+    cv2.polylines(
+        img, [px(np.vstack([history[-1:], future]))], False, (80, 220, 80), 2, cv2.LINE_AA
+    )
+    return img
+
+
+__all__ = ["Scene", "ViewConfig", "raster_panel", "render_scenario", "scene_at", "speed_colour"]

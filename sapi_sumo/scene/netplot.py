@@ -6,32 +6,54 @@ solid-line zone before each stop line) are darker, junction-internal lanes light
 
 from __future__ import annotations
 
-import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from sapi_sumo.sumo.networks import find_intersections, lane_shapes, network_stem
+from sapi_sumo.scene.frames import to_canvas_px
+from sapi_sumo.sumo.build import network_stem
+from sapi_sumo.sumo.intersections import find_intersections
+from sapi_sumo.sumo.netreader import LaneGraph, read_lane_graph
+from sapi_sumo.viz.grid import save_png
+
+
+@dataclass(frozen=True)
+class LaneShape:
+    lane_id: str
+    shape_xy_m: np.ndarray
+    width_m: float
+    internal: bool
+    no_change: bool  # lane changes banned for cars both ways (solid lines)
+
+
+def lane_shapes(graph: LaneGraph) -> list[LaneShape]:
+    """Every lane's centre line and width, and whether cars may change lanes from it."""
+    out = []
+    for lane in graph.lanes.values():
+        banned = not lane.may_change("passenger", True) and not lane.may_change("passenger", False)
+        out.append(LaneShape(lane.lane_id, lane.shape_xy_m, lane.width_m, lane.is_internal, banned))
+    return out
 
 
 def draw_network(
     net_path: Path, px_per_m: float = 5.0, extent_m: float | None = 90.0, margin_m: float = 10.0
 ) -> np.ndarray:
     """BGR image of the lanes; `extent_m` crops to +-extent around the network's centre."""
-    lanes = lane_shapes(net_path)
+    graph = read_lane_graph(net_path)
+    lanes = lane_shapes(graph)
     pts = np.concatenate([np.asarray(lane.shape_xy_m) for lane in lanes])
     lo, hi = pts.min(0) - margin_m, pts.max(0) + margin_m
     if extent_m is not None:
-        found = find_intersections(Path(net_path))
+        found = find_intersections(graph)
         centre = np.array([found[0].x_m, found[0].y_m]) if found else 0.5 * (lo + hi)
         lo, hi = np.maximum(lo, centre - extent_m), np.minimum(hi, centre + extent_m)
     w, h = (np.ceil((hi - lo) * px_per_m)).astype(int)
     img = np.full((h, w, 3), 255, np.uint8)
 
-    def to_px(shape):
-        xy = (np.asarray(shape) - lo) * px_per_m
-        xy[:, 1] = h - xy[:, 1]
+    def to_px(shape):  # north-up, the lower-left corner `lo` at the image's bottom-left
+        xy = to_canvas_px(np.asarray(shape) - lo, 1.0 / px_per_m, (0.0, float(h)))
         return np.round(xy * 8).astype(np.int32)  # 3 fractional bits
 
     for lane in sorted(lanes, key=lambda ln: ln.internal):
@@ -77,12 +99,7 @@ def draw_network(
 
 
 def draw_network_png(net_path: Path, out: Path) -> Path:
-    img = draw_network(net_path)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    if not cv2.imwrite(str(tmp), img):
-        raise OSError(f"{out}: could not write PNG")
-    os.replace(tmp, out)
-    return out
+    return save_png(out, draw_network(net_path))
 
 
 def _length(shape) -> float:

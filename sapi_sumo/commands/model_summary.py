@@ -1,0 +1,20 @@
+"""`sapi-sumo model-summary`: a model's layers, output shapes and parameter counts."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "print a model's layers and parameter count"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", default="sapi", help="a registered model name [sapi]")
+    p.add_argument("--height-px", type=int, default=96)
+    p.add_argument("--width-px", type=int, default=48)
+
+
+def run(args: argparse.Namespace) -> int:
+    from sapi_sumo.models.registry import model_summary
+
+    print(model_summary(args.model, raster_hw=(args.height_px, args.width_px)))
+    return 0

@@ -1,0 +1,84 @@
+"""The `[dataset]` table of a profile: which runs, which windows, which rasters."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from sapi_sumo.config import dataclass_from_table, require
+from sapi_sumo.data.schema import SPLITS, RasterShape
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """The `[dataset]` table of a profile."""
+
+    scenarios: tuple[str, ...] = ("all",)
+    densities: tuple[str, ...] = ("low", "medium", "high")
+    runs_per_density: int = 5
+    warmup_s: float = 120.0
+    duration_s: float = 150.0
+    stride_steps: int = 4
+    max_distance_to_junction_m: float = 60.0
+    split_fractions: tuple[float, ...] = (0.6, 0.2, 0.2)
+    height_px: int = 96
+    width_px: int = 48
+    metres_per_px: float = 1.2
+    d_m: float = 100.0
+    rows_per_group: int = 256
+    seed: int = 1
+    workers: int = 0  # 0 = all cores
+    net: str = ""  # any .net.xml instead of the shipped scenarios
+    max_samples: Mapping[str, int] = field(default_factory=dict)  # per split; {} = all
+
+    def __post_init__(self) -> None:
+        for key in ("duration_s", "max_distance_to_junction_m", "metres_per_px", "d_m"):
+            require(getattr(self, key) > 0, key, getattr(self, key), "must be > 0")
+        require(self.warmup_s >= 0, "warmup_s", self.warmup_s, "must be >= 0")
+        for key in ("stride_steps", "runs_per_density", "rows_per_group", "height_px", "width_px"):
+            require(getattr(self, key) >= 1, key, getattr(self, key), "must be >= 1")
+        require(self.workers >= 0, "workers", self.workers, "must be >= 0 (0 = all cores)")
+        fractions = self.split_fractions
+        require(
+            len(fractions) == 3
+            and all(isinstance(f, int | float) and math.isfinite(f) and f >= 0 for f in fractions)
+            and abs(sum(fractions) - 1) <= 1e-6,
+            "split_fractions",
+            list(fractions),
+            "must be 3 numbers >= 0 (train, val, test) summing to 1",
+        )
+        require(
+            bool(self.scenarios) and all(isinstance(n, str) and n for n in self.scenarios),
+            "scenarios",
+            list(self.scenarios),
+            'must list scenario names or TOML paths (or ["all"])',
+        )
+        require(bool(self.densities), "densities", list(self.densities), "must not be empty")
+        require(
+            isinstance(self.max_samples, Mapping),
+            "max_samples",
+            self.max_samples,
+            "must be a table",
+        )
+        for split, limit in self.max_samples.items():
+            require(split in SPLITS, f"max_samples.{split}", limit, f"names no split of {SPLITS}")
+            require(
+                isinstance(limit, int) and not isinstance(limit, bool) and limit >= 1,
+                f"max_samples.{split}",
+                limit,
+                "must be a whole number >= 1",
+            )
+
+    @property
+    def raster_shape(self) -> RasterShape:
+        return RasterShape(self.height_px, self.width_px)
+
+
+def dataset_config(profile: Mapping[str, Any]) -> DatasetConfig:
+    table = dict(profile.get("dataset") or {})
+    return dataclass_from_table(DatasetConfig, table, profile.get("_source", "profile"), "dataset")
+
+
+__all__ = ["DatasetConfig", "dataset_config"]

@@ -1,0 +1,275 @@
+"""Shards: one Parquet file of samples per simulation run, `DATA/<split>/<run_id>.parquet`.
+
+Writing: zstd, fixed row groups, dictionary-encoded label columns, under a temporary name
+renamed when complete (io.py). Reading: a shard is checked against the manifest (schema
+metadata, raster shape, row count) and decoded row group by row group into whole arrays
+(np.frombuffer on the raster column's data buffer), never sample by sample.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from sapi_sumo.config import ConfigError
+from sapi_sumo.data.config import DatasetConfig
+from sapi_sumo.data.manifest import DatasetInfo, ShardInfo
+from sapi_sumo.data.plan import Task
+from sapi_sumo.data.schema import SPLITS, schema_metadata
+from sapi_sumo.horizon import FUTURE_STEPS, HISTORY_STEPS
+from sapi_sumo.io import atomic_write, sha256_of
+
+DICTIONARY_COLUMNS = (
+    "split",
+    "run_id",
+    "scenario",
+    "network",
+    "junction_kind",
+    "control",
+    "density",
+    "vclass",
+    "movement",
+)
+
+
+def write_shard(path: Path, table: pa.Table, rows_per_group: int) -> None:
+    atomic_write(
+        path,
+        lambda tmp: pq.write_table(
+            table,
+            tmp,
+            compression="zstd",
+            row_group_size=rows_per_group,
+            use_dictionary=list(DICTIONARY_COLUMNS),
+        ),
+    )
+
+
+def shard_entry(task: Task, path: Path) -> dict:
+    try:
+        meta = pq.read_metadata(path)
+        labels = pq.read_table(
+            path,
+            columns=["movement", "lane_change_future", "stops_future", "junction_kind", "control"],
+        )
+    except Exception as exc:
+        raise ConfigError(f"{path}: corrupt or truncated shard ({exc})") from None
+    info = task.spec
+    return {
+        "path": str(path.relative_to(task.root)),
+        "split": task.split,
+        "run_id": info.run_id,
+        "scenario": task.scenario.name,
+        "density": info.density_label,
+        "seed": info.seed,
+        "rows": meta.num_rows,
+        "bytes": path.stat().st_size,
+        "sha256": sha256_of(path),
+        "junction_kind": (labels["junction_kind"].to_pylist() or [""])[0],
+        "control": (labels["control"].to_pylist() or [""])[0],
+        "movement": dict(sorted(Counter(labels["movement"].to_pylist()).items())),
+        "lane_change_future": int(sum(labels["lane_change_future"].to_pylist())),
+        "stops_future": int(sum(labels["stops_future"].to_pylist())),
+    }
+
+
+def trim(entries: list[dict], config: DatasetConfig, root: Path, tasks: list[Task]) -> list[dict]:
+    """Cut splits down to `max_samples` (deterministic: evenly spaced rows of every shard).
+
+    Each shard keeps a share proportional to the rows it was generated with (recorded in its
+    metadata as `rows_generated`), so re-running a trim, or a killed one, gives the same result.
+    """
+    by_task = {str(t.shard_path.relative_to(root)): t for t in tasks}
+    out = []
+    for split in SPLITS:
+        group = sorted((e for e in entries if e["split"] == split), key=lambda e: e["run_id"])
+        limit = config.max_samples.get(split)
+        generated = [_rows_generated(root / e["path"]) for e in group]
+        total = sum(generated)
+        if not limit or total <= limit:
+            out += group
+            continue
+        keep = [g * limit // total for g in generated]
+        for i in sorted(range(len(group)), key=lambda i: -(generated[i] * limit % total))[
+            : limit - sum(keep)
+        ]:
+            keep[i] += 1
+        for entry, gen, n_keep in zip(group, generated, keep, strict=True):
+            path = root / entry["path"]
+            if entry["rows"] != n_keep:
+                table = pq.read_table(path)
+                if table.num_rows != gen:
+                    raise ConfigError(
+                        f"{path}: trimmed shard does not match its metadata; rebuild it"
+                    )
+                rows = np.unique(
+                    np.floor(np.arange(n_keep) * gen / max(n_keep, 1)).astype(np.int64)
+                )
+                meta = dict(table.schema.metadata or {})
+                meta[b"rows_generated"] = str(gen).encode()
+                write_shard(
+                    path,
+                    table.take(pa.array(rows)).replace_schema_metadata(meta),
+                    config.rows_per_group,
+                )
+                entry = shard_entry(by_task[entry["path"]], path)
+            out.append(entry)
+    return out
+
+
+def _rows_generated(path: Path) -> int:
+    meta = pq.read_schema(path).metadata or {}
+    return int(meta.get(b"rows_generated", pq.read_metadata(path).num_rows))
+
+
+# --------------------------------------------------------------------------------------------
+# Reading
+
+
+ARRAY_COLUMNS = ("raster", "history_xy_m", "future_xy_m")
+
+
+def _corrupt(path: Path, exc: BaseException) -> ConfigError:
+    reason = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+    return ConfigError(f"{path}: corrupt or truncated shard ({reason})")
+
+
+def open_shard(info: DatasetInfo, shard: ShardInfo) -> pq.ParquetFile:
+    """Open a shard and check its schema metadata and row count against the manifest."""
+    try:
+        pf = pq.ParquetFile(shard.path)
+        schema = pf.schema_arrow
+    except (pa.ArrowException, OSError) as exc:
+        raise _corrupt(shard.path, exc) from None
+    try:
+        meta = schema_metadata(schema, str(shard.path))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if tuple(meta.get("raster_shape", ())) != info.raster_shape:
+        raise ConfigError(
+            f"{shard.path}: raster shape {meta.get('raster_shape')} differs from the manifest's "
+            f"{list(info.raster_shape)}"
+        )
+    missing = [c for c in ARRAY_COLUMNS if c not in schema.names]
+    if missing:
+        raise ConfigError(f"{shard.path}: missing columns {missing}")
+    if pf.metadata.num_rows != shard.rows:
+        raise ConfigError(
+            f"{shard.path}: {pf.metadata.num_rows} rows, the manifest says {shard.rows}"
+        )
+    return pf
+
+
+def _decode(table: pa.Table, raster_shape: Sequence[int], source: Path) -> dict[str, np.ndarray]:
+    """Arrays of one row group: raster uint8 (N,12,2,H,W), history (N,12,2), future (N,15,2)."""
+    n = table.num_rows
+    raster_col = table.column("raster").combine_chunks()
+    if raster_col.null_count:
+        raise ConfigError(f"{source}: null rasters")
+    nbytes = int(np.prod(raster_shape))
+    data = raster_col.buffers()[1]  # fixed-size binary: [validity, data]
+    raster = np.frombuffer(
+        data, dtype=np.uint8, count=n * nbytes, offset=raster_col.offset * nbytes
+    )
+    out = {"raster": raster.reshape(n, *raster_shape)}
+    for column, key, steps in (
+        ("history_xy_m", "history", HISTORY_STEPS),
+        ("future_xy_m", "future", FUTURE_STEPS),
+    ):
+        values = table.column(column).combine_chunks().flatten()  # honours the array offset
+        out[key] = values.to_numpy(zero_copy_only=False).astype(np.float32, copy=False)
+        out[key] = out[key].reshape(n, steps, 2)
+    return out
+
+
+def read_group(
+    pf: pq.ParquetFile, group: int, info: DatasetInfo, path: Path
+) -> dict[str, np.ndarray]:
+    try:
+        table = pf.read_row_group(group, columns=list(ARRAY_COLUMNS))
+        return _decode(table, info.raster_shape, path)
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise _corrupt(path, exc) from None
+
+
+def read_split_table(
+    dataset: DatasetInfo, split: str, columns: Sequence[str] | None = None
+) -> pa.Table:
+    """The given columns of a whole split (shards in manifest order: row i has index i)."""
+    tables = []
+    for shard in dataset.split_shards(split):
+        open_shard(dataset, shard)
+        try:
+            tables.append(pq.read_table(shard.path, columns=list(columns) if columns else None))
+        except (pa.ArrowException, OSError) as exc:
+            raise _corrupt(shard.path, exc) from None
+    if not tables:
+        raise ConfigError(f"{dataset.root / 'manifest.json'}: split {split!r} has no shards")
+    return pa.concat_tables(tables)
+
+
+def read_split_arrays(dataset: DatasetInfo, split: str) -> dict[str, np.ndarray]:
+    """A whole split in memory: raster (N,12,2,H,W) uint8, history, future, index (N,)."""
+    parts = []
+    offset = 0
+    for shard in dataset.split_shards(split):
+        pf = open_shard(dataset, shard)
+        for group in range(pf.metadata.num_row_groups):
+            arrays = read_group(pf, group, dataset, shard.path)
+            rows = len(arrays["history"])
+            arrays["index"] = np.arange(offset, offset + rows, dtype=np.int64)
+            offset += rows
+            parts.append(arrays)
+    if not parts:
+        raise ConfigError(f"{dataset.root / 'manifest.json'}: split {split!r} has no rows")
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def read_sample(dataset: DatasetInfo, split: str, index: int) -> dict:
+    """Every column of sample `index` of `split` (reads one shard); arrays as numpy."""
+    offset = 0
+    for shard in dataset.split_shards(split):
+        if index < offset + shard.rows:
+            open_shard(dataset, shard)
+            row = pq.read_table(shard.path).slice(index - offset, 1).to_pylist()[0]
+            row["raster"] = np.frombuffer(row["raster"], np.uint8).reshape(dataset.raster_shape)
+            row["history_xy_m"] = np.reshape(row["history_xy_m"], (HISTORY_STEPS, 2))
+            row["future_xy_m"] = np.reshape(row["future_xy_m"], (FUTURE_STEPS, 2))
+            return row
+        offset += shard.rows
+    raise IndexError(f"sample {index} out of range for split {split!r} ({offset} samples)")
+
+
+def read_sample_raster(dataset: DatasetInfo, split: str, index: int) -> np.ndarray:
+    """The (12, 2, H, W) uint8 raster of sample `index` of `split` (reads one shard's column)."""
+    offset = 0
+    for shard in dataset.split_shards(split):
+        if index < offset + shard.rows:
+            open_shard(dataset, shard)
+            column = pq.read_table(shard.path, columns=["raster"]).column("raster")
+            raw = column[index - offset].as_py()
+            return np.frombuffer(raw, dtype=np.uint8).reshape(dataset.raster_shape).copy()
+        offset += shard.rows
+    raise IndexError(f"sample {index} out of range for split {split!r} ({offset} samples)")
+
+
+__all__ = [
+    "ARRAY_COLUMNS",
+    "DICTIONARY_COLUMNS",
+    "open_shard",
+    "read_group",
+    "read_sample",
+    "read_sample_raster",
+    "read_split_arrays",
+    "read_split_table",
+    "shard_entry",
+    "trim",
+    "write_shard",
+]

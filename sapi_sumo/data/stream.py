@@ -1,0 +1,188 @@
+"""A streaming torch dataset of whole batches over one split's shards.
+
+    loader = make_loader(info, "train", 64, shuffle=True, seed=0, workers=2)
+    for epoch in range(epochs):
+        loader.dataset.set_epoch(epoch)
+        for batch in loader:  # {"raster": uint8 (B,12,2,H,W), "history": (B,12,2),
+            ...               #  "future": (B,15,2), "index": int64 (B,)}
+
+The unit of reading is one Parquet row group of one shard. Per epoch the (shard, row group)
+units are shuffled with a generator seeded by (seed, epoch), dealt out round-robin to the
+DataLoader workers, and each worker shuffles rows within a buffer of a few row groups.
+
+`index` is a sample's position in its split: shards in manifest order, rows in file order.
+`shards.read_split_table(info, split, columns)` returns rows in that same order, so
+`table.take(batch["index"])` joins a batch to its metadata.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pyarrow.parquet as pq
+import torch
+from torch.utils.data import DataLoader, IterableDataset, get_worker_info
+
+from sapi_sumo.data.manifest import DatasetInfo
+from sapi_sumo.data.shards import open_shard, read_group
+
+DEFAULT_BUFFER_GROUPS = 4
+
+
+def _gather(groups: list[dict[str, np.ndarray]], rows: np.ndarray) -> dict[str, np.ndarray]:
+    """Rows `rows` (positions in the groups laid end to end) copied once into new arrays.
+
+    Gathering straight from each group avoids concatenating the whole buffer first, which
+    would copy every raster of the buffer once more per refill.
+    """
+    sizes = np.array([len(g["index"]) for g in groups])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    owner = np.searchsorted(starts, rows, side="right") - 1  # (len(rows),) group of each row
+    local = rows - starts[owner]
+    out = {}
+    for key, first in groups[0].items():
+        if len(groups) == 1:
+            out[key] = first[local]
+            continue
+        out[key] = np.empty((len(rows), *first.shape[1:]), first.dtype)
+        for g in np.unique(owner):
+            mask = owner == g
+            out[key][mask] = groups[g][key][local[mask]]
+    return out
+
+
+def _to_tensors(arrays: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    return {key: torch.from_numpy(value) for key, value in arrays.items()}
+
+
+class ShardStream(IterableDataset):
+    """Batches of one split, streamed row group by row group (see the module docstring).
+
+    Deterministic given (seed, epoch, number of workers). Every sample of the split comes
+    exactly once per epoch; with k workers each worker ends with its own partial batch
+    (unless drop_last).
+    """
+
+    def __init__(
+        self,
+        info: DatasetInfo,
+        split: str,
+        batch_size: int,
+        *,
+        shuffle: bool,
+        seed: int = 0,
+        epoch: int = 0,
+        workers: int = 0,
+        buffer_groups: int = DEFAULT_BUFFER_GROUPS,
+        drop_last: bool = False,
+    ) -> None:
+        super().__init__()
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        self.info, self.split, self.batch_size = info, split, int(batch_size)
+        self.shuffle, self.seed, self.epoch = shuffle, int(seed), int(epoch)
+        self.workers, self.buffer_groups, self.drop_last = int(workers), buffer_groups, drop_last
+        # (shard index, row group, first index of the group in the split, rows)
+        self.units: list[tuple[int, int, int, int]] = []
+        offset = 0
+        for shard_index, shard in enumerate(info.split_shards(split)):
+            pf = open_shard(info, shard)
+            for group in range(pf.metadata.num_row_groups):
+                rows = pf.metadata.row_group(group).num_rows
+                self.units.append((shard_index, group, offset, rows))
+                offset += rows
+        self.rows = offset
+
+    def set_epoch(self, epoch: int) -> None:
+        """Select the shuffle of `epoch` (call before iterating; workers see it at iter())."""
+        self.epoch = int(epoch)
+
+    def _worker_units(self, worker: int, num_workers: int) -> list[tuple[int, int, int, int]]:
+        order = np.arange(len(self.units))
+        if self.shuffle:
+            order = np.random.default_rng([self.seed, self.epoch]).permutation(len(self.units))
+        return [self.units[i] for i in order[worker::num_workers]]
+
+    def num_batches(self, num_workers: int | None = None) -> int:
+        """Batches per epoch with `num_workers` DataLoader workers (default: self.workers)."""
+        k = max(1, self.workers if num_workers is None else num_workers)
+        per_worker = [sum(u[3] for u in self._worker_units(w, k)) for w in range(k)]
+        if self.drop_last:
+            return sum(rows // self.batch_size for rows in per_worker)
+        return sum(math.ceil(rows / self.batch_size) for rows in per_worker)
+
+    def __len__(self) -> int:
+        return self.num_batches()
+
+    def __iter__(self) -> Iterator[dict[str, torch.Tensor]]:
+        worker_info = get_worker_info()
+        worker, num_workers = (
+            (0, 1) if worker_info is None else (worker_info.id, worker_info.num_workers)
+        )
+        units = self._worker_units(worker, num_workers)
+        rng = np.random.default_rng([self.seed, self.epoch, worker, 1])
+        shards = self.info.split_shards(self.split)
+        files: dict[int, pq.ParquetFile] = {}
+        pending: list[dict[str, np.ndarray]] = []
+        for position, (shard_index, group, offset, rows) in enumerate(units):
+            shard = shards[shard_index]
+            if shard_index not in files:
+                files[shard_index] = open_shard(self.info, shard)
+            arrays = read_group(files[shard_index], group, self.info, shard.path)
+            arrays["index"] = np.arange(offset, offset + rows, dtype=np.int64)
+            pending.append(arrays)
+            last = position == len(units) - 1
+            if not last and self.shuffle and len(pending) < self.buffer_groups:
+                continue
+            pool_rows = sum(len(p["index"]) for p in pending)
+            order = rng.permutation(pool_rows) if self.shuffle else np.arange(pool_rows)
+            full = pool_rows // self.batch_size * self.batch_size
+            for start in range(0, full, self.batch_size):
+                yield _to_tensors(_gather(pending, order[start : start + self.batch_size]))
+            rest = order[full:]
+            if last:
+                if len(rest) and not self.drop_last:
+                    yield _to_tensors(_gather(pending, rest))
+                pending = []
+            else:  # keep the remainder (under one batch) for the next buffer
+                pending = [_gather(pending, rest)] if len(rest) else []
+
+
+def make_loader(
+    dataset: DatasetInfo,
+    split: str,
+    batch_size: int,
+    *,
+    shuffle: bool,
+    seed: int = 0,
+    workers: int = 0,
+    epoch: int = 0,
+    drop_last: bool = False,
+    pin_memory: bool = False,
+) -> DataLoader:
+    """A DataLoader over `ShardStream` that yields whole batches (batch_size=None).
+
+    Call `loader.dataset.set_epoch(e)` before each epoch for a new shuffle.
+    """
+    stream = ShardStream(
+        dataset,
+        split,
+        batch_size,
+        shuffle=shuffle,
+        seed=seed,
+        epoch=epoch,
+        workers=workers,
+        drop_last=drop_last,
+    )
+    return DataLoader(
+        stream,
+        batch_size=None,
+        num_workers=workers,
+        pin_memory=pin_memory,
+        persistent_workers=False,  # workers are re-created per epoch and so see set_epoch
+    )
+
+
+__all__ = ["ShardStream", "make_loader"]

@@ -1,0 +1,114 @@
+"""The one reader of a run folder's recorded tracks (what sumo/runner.py writes).
+
+    run = read_run("DATA/tracks/four_leg_signalised-high-r0")
+    run.columns["x_m"], run.taint_times["veh12"], run.meta["seed"]
+    step = vehicles_at(run_dir, time_s=150.0)           # one recorded step, as arrays
+
+Columns (see runner.TRACK_SCHEMA): time_s, vehicle_id, centre x_m/y_m, heading_rad (math
+angle), speed_mps, accel_mps2, length_m, width_m, vclass, vtype, lane_id, lane_index,
+lane_pos_m (SUMO's, from the lane start to the front bumper), edge_id.
+
+Records are kept at the sample step (horizon.STEP_S): a run recorded more often (for an
+export at 0.1 s) is subsampled here, so the windows always see 0.4 s steps.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from sapi_sumo.config import ConfigError
+from sapi_sumo.horizon import STEP_S
+
+STRING_COLUMNS = ("vehicle_id", "vclass", "vtype", "lane_id", "edge_id")
+
+
+@dataclass(frozen=True)
+class RecordedRun:
+    """One run folder: its tracks as numpy columns, teleport/collision times, run.json."""
+
+    run_dir: Path
+    columns: dict[str, np.ndarray]  # column -> (N,) array, strings as numpy str arrays
+    taint_times: dict[str, np.ndarray]  # vehicle id -> times (s) of its teleports/collisions
+    meta: dict[str, Any]
+
+    @property
+    def network_file(self) -> Path:
+        return Path(self.meta["network_file"])
+
+
+def read_run_meta(run_dir: Path) -> dict[str, Any]:
+    path = Path(run_dir) / "run.json"
+    if not path.is_file():
+        raise ConfigError(f"{run_dir}: not a run folder (no run.json)")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{path}: malformed JSON ({exc})") from None
+
+
+def _read_table(path: Path, **kwargs: Any) -> pa.Table:
+    try:
+        return pq.read_table(path, **kwargs)
+    except (pa.ArrowException, OSError) as exc:
+        raise ConfigError(f"{path}: unreadable tracks ({str(exc).splitlines()[0]})") from None
+
+
+def at_sample_step(table: pa.Table, period_s: float) -> pa.Table:
+    """Rows whose time is a multiple of STEP_S, when records were taken every `period_s`."""
+    if abs(period_s - STEP_S) < 1e-9:
+        return table
+    every = STEP_S / period_s
+    if abs(every - round(every)) > 1e-6:
+        raise ConfigError(f"record_period_s {period_s} does not divide the sample step {STEP_S} s")
+    time_s = table["time_s"].to_numpy()
+    ratio = time_s / STEP_S
+    return table.filter(pa.array(np.abs(ratio - np.round(ratio)) < 1e-6))
+
+
+def read_run(run_dir: str | Path) -> RecordedRun:
+    """Tracks, events and run.json of one run folder, at the sample step."""
+    folder = Path(run_dir)
+    meta = read_run_meta(folder)
+    period = float(meta.get("scenario", {}).get("record_period_s", STEP_S))
+    tracks = at_sample_step(_read_table(folder / "tracks.parquet"), period)
+    events = _read_table(folder / "events.parquet").to_pydict()
+    columns = {}
+    for name in tracks.schema.names:
+        values = tracks[name].to_numpy(zero_copy_only=False)
+        columns[name] = values.astype(str) if name in STRING_COLUMNS else values
+    taint: dict[str, list[float]] = {}
+    for t, v in zip(events["time_s"], events["vehicle_id"], strict=True):
+        taint.setdefault(v, []).append(t)
+    return RecordedRun(folder, columns, {k: np.asarray(v) for k, v in taint.items()}, meta)
+
+
+def vehicles_at(
+    run_dir: str | Path, time_s: float | None = None, columns: tuple[str, ...] | None = None
+) -> tuple[float, dict[str, np.ndarray]]:
+    """Every vehicle at one recorded step: (the step's time, column -> (N,) array).
+
+    time_s: the wanted time; the nearest recorded step is taken (None: the middle one).
+    """
+    path = Path(run_dir) / "tracks.parquet"
+    times = np.unique(_read_table(path, columns=["time_s"])["time_s"].to_numpy())
+    if not len(times):
+        raise ConfigError(f"{path}: no vehicle was recorded")
+    t = times[len(times) // 2] if time_s is None else times[np.argmin(np.abs(times - time_s))]
+    table = _read_table(path, columns=list(columns) if columns else None)
+    table = table.filter(pc.equal(table["time_s"], pa.scalar(float(t))))
+    out = {}
+    for name in table.schema.names:
+        values = table[name].to_numpy(zero_copy_only=False)
+        out[name] = values.astype(str) if name in STRING_COLUMNS else values
+    return float(t), out
+
+
+__all__ = ["RecordedRun", "at_sample_step", "read_run", "read_run_meta", "vehicles_at"]

@@ -1,0 +1,1 @@
+"""Training and evaluation: loss, metrics, checkpoints, run folders, the loop, predictions."""

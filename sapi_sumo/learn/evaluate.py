@@ -1,0 +1,144 @@
+"""Evaluation: a model over batches (the validation pass of training), and trained runs over a
+dataset split (what `make eval` reports). Numbers only; report/ writes the report folder.
+
+    metrics = evaluate_batches(model, loader, device)            # during training
+    results, preds = evaluate_runs(["runs/sapi"], dataset, "test")  # make eval
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from sapi_sumo.config import ConfigError
+from sapi_sumo.data.manifest import DatasetInfo
+from sapi_sumo.horizon import STEP_S
+from sapi_sumo.learn.device import resolve_device, to_device
+from sapi_sumo.learn.loss import huber_loss
+from sapi_sumo.learn.metrics import (
+    METRIC_KEYS,
+    MetricAccumulator,
+    breakdown,
+    paper_metrics,
+    per_step_errors,
+)
+from sapi_sumo.learn.predict import BREAKDOWN_COLUMNS, predict_split
+from sapi_sumo.learn.run_folder import read_run_config
+from sapi_sumo.models.registry import model_title, paper_rank
+
+log = logging.getLogger(__name__)
+
+
+@torch.no_grad()
+def evaluate_batches(
+    model: nn.Module,
+    batches: Iterable[Mapping[str, torch.Tensor]],
+    device: torch.device,
+    huber_delta_m: float = 3.0,
+) -> dict[str, float]:
+    """Mean loss per sample ("loss") and the paper metrics (MetricAccumulator) over `batches`."""
+    model.eval()
+    acc, loss_sum, count = MetricAccumulator(), 0.0, 0
+    for batch in batches:
+        raster, history, future = to_device(batch, device)
+        pred = model(raster, history).float()
+        loss_sum += float(huber_loss(pred, future, huber_delta_m)) * len(future)
+        count += len(future)
+        acc.update(pred, future)
+    return {"loss": loss_sum / max(count, 1), **acc.compute()}
+
+
+def _unique_labels(run_dirs: Sequence[Path]) -> list[str]:
+    labels: list[str] = []
+    for run_dir in run_dirs:
+        base = run_dir.name or "run"
+        label, k = base, 2
+        while label in labels:
+            label, k = f"{base}-{k}", k + 1
+        labels.append(label)
+    return labels
+
+
+def _sort_key(entry: Mapping[str, Any]) -> tuple[int, float]:
+    """Paper order (constant velocity, LSTM, ResNet34, ablations, SAPI), then 6 s ADE."""
+    ade = entry["metrics"]["ade_6s"]
+    return paper_rank(entry["model"]), ade if math.isfinite(ade) else math.inf
+
+
+def model_results(preds: Mapping[str, Any], label: str) -> dict[str, Any]:
+    """The results.json entry of one model from `predict_split` output."""
+    groups = {name: preds[name] for name in BREAKDOWN_COLUMNS}
+    config = read_run_config(Path(preds["run_dir"]))
+    return {
+        "label": label,
+        "model": preds["model"],
+        "title": model_title(preds["model"]),
+        "run_dir": preds["run_dir"],
+        "checkpoint": preds["checkpoint"],
+        "trained_on": config.get("dataset", {}).get("name"),
+        "predictions_file": f"predictions/{label}.npz",
+        "metrics": paper_metrics(preds["pred"], preds["gt"]),
+        "per_step_error_m": per_step_errors(preds["pred"], preds["gt"]).tolist(),
+        "breakdown": breakdown(preds["pred"], preds["gt"], groups),
+        "samples_per_s": preds["samples_per_s"],
+        "samples_per_s_with_loading": preds["samples_per_s_with_loading"],
+    }
+
+
+def evaluate_runs(
+    run_dirs: Sequence[str | Path],
+    dataset: DatasetInfo,
+    split: str = "test",
+    device: str | torch.device = "auto",
+    *,
+    batch_size: int = 256,
+) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """Every run folder's best checkpoint on `split`: (results, predictions by label).
+
+    results: dataset, split, device, the models' entries (`model_results`) sorted in the
+    paper's order, metric keys, step. predictions: `predict_split` output per run label.
+    """
+    if not run_dirs:
+        raise ConfigError("no run folders to evaluate")
+    dev = resolve_device(device)
+    paths = [Path(p) for p in run_dirs]
+    labels = _unique_labels(paths)
+    entries, all_preds = [], {}
+    for path, label in zip(tqdm(paths, desc="evaluate", unit="model"), labels, strict=True):
+        preds = predict_split(path, dataset, split, dev, batch_size)
+        if all_preds and not np.array_equal(
+            next(iter(all_preds.values()))["sample_id"], preds["sample_id"]
+        ):
+            raise ConfigError(f"{path}: predictions out of order with the other runs")
+        all_preds[label] = preds
+        entries.append(model_results(preds, label))
+        log.info(
+            "%s (%s): 6 s ADE %.3f m, %.0f samples/s",
+            label,
+            preds["model"],
+            entries[-1]["metrics"]["ade_6s"],
+            preds["samples_per_s"],
+        )
+    entries.sort(key=_sort_key)
+    results: dict[str, Any] = {
+        "dataset": {**dataset.describe(), "samples": dataset.split_rows(split)},
+        "split": split,
+        "device": str(dev),
+        "run_dirs": [str(p) for p in paths],
+        "model_names": [e["model"] for e in entries],
+        "metric_keys": list(METRIC_KEYS),
+        "step_s": STEP_S,
+        "models": entries,
+    }
+    return results, all_preds
+
+
+__all__ = ["evaluate_batches", "evaluate_runs", "model_results"]

@@ -1,0 +1,354 @@
+"""Train a model of the zoo on a dataset folder; write a run folder (run_folder.py).
+
+    train("data/tiny", "runs/sapi-tiny", "sapi", TrainConfig(epochs=3))
+
+Choices: AdamW (weight_decay 0 = Adam) at the paper's lr 0.003 with a linear warm-up and a
+cosine decay (`lr_at`, a pure function of the step); Huber loss on per-step displacement
+(loss.py); early stopping on validation 6 s ADE. The shuffle of each epoch is a function of
+(seed, epoch), so a resumed run sees the same batches as an uninterrupted one, and with the
+RNG state in the checkpoint it continues bit for bit.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from itertools import islice
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from sapi_sumo.config import ConfigError
+from sapi_sumo.data.manifest import DatasetInfo, open_dataset
+from sapi_sumo.data.stream import make_loader
+from sapi_sumo.io import claim_folder
+from sapi_sumo.learn.checkpoint import capture_rng, load_checkpoint, restore_rng, save_checkpoint
+from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
+from sapi_sumo.learn.evaluate import evaluate_batches
+from sapi_sumo.learn.loss import huber_loss
+from sapi_sumo.learn.run_folder import (
+    RUN_FOLDER,
+    prepare_run_folder,
+    read_metrics,
+    resolved_config,
+    write_curves,
+    write_metrics,
+)
+from sapi_sumo.learn.train_config import TrainConfig, lr_at
+from sapi_sumo.models.registry import create_model
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Progress:
+    """Where a run stands; saved in every checkpoint."""
+
+    step: int = 0
+    epoch: int = 0
+    best_ade: float = math.inf
+    best_epoch: int = 0
+    finished: bool = False
+    early_stopped: bool = False
+
+
+def train(
+    data_dir: str | Path,
+    run_dir: str | Path,
+    model_name: str,
+    config: TrainConfig,
+    *,
+    model_kwargs: Mapping[str, Any] | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    stop_after_epoch: int | None = None,
+    profile_source: str | None = None,
+) -> dict[str, Any]:
+    """Train `model_name` on the train split of `data_dir`, validate on val; write `run_dir`.
+
+    Args:
+        model_kwargs: extra create_model arguments (the profile's `[model]` table).
+        resume: continue from run_dir/checkpoint_last.pt (same step, optimiser, RNG, shuffle);
+            a run without a checkpoint starts from the beginning.
+        overwrite: replace a run already in run_dir (only files a run folder holds).
+        stop_after_epoch: end this call after that epoch (the schedule still spans
+            config.epochs), to time-box work and resume later.
+
+    Returns:
+        Summary: run_dir, model, epochs_done, step, best_epoch, best_val_ade_6s, finished,
+        skipped (the same finished run was already there).
+    """
+    run_dir = Path(run_dir)
+    dataset = open_dataset(data_dir)
+    device = resolve_device(config.device)
+    threads = torch.get_num_threads()
+    if config.num_threads:
+        torch.set_num_threads(config.num_threads)
+    try:
+        seed_everything(config.seed)
+        model = create_model(model_name, raster_hw=dataset.raster_hw, **dict(model_kwargs or {}))
+        _check_splits(dataset, model.requires_training)
+        resolved = resolved_config(model.config, config, dataset, profile_source)
+        scratch = ("config.json", "metrics.csv", "curves.png")
+        with claim_folder(run_dir, RUN_FOLDER, scratch=scratch) as claim:
+            mode = prepare_run_folder(claim, resolved, resume, overwrite)
+            if mode == "finished":
+                log.info("%s: already trained with this config; kept", run_dir)
+                state = load_checkpoint(run_dir / "checkpoint_last.pt")
+                done = Progress(state["step"], state["epoch"], state["best_metric"])
+                done.best_epoch, done.finished = state["extra"].get("best_epoch", 0), True
+                return _summary(run_dir, model_name, done, skipped=True)
+            if not model.requires_training:
+                return _write_untrained_run(dataset, run_dir, model, config, device, resolved)
+            return _fit(
+                dataset, run_dir, model, config, device, resolved, mode == "resume",
+                stop_after_epoch,
+            )  # fmt: skip
+    finally:
+        torch.set_num_threads(threads)  # the caller's setting, whatever this run used
+
+
+def _fit(
+    dataset: DatasetInfo,
+    run_dir: Path,
+    model: nn.Module,
+    config: TrainConfig,
+    device: torch.device,
+    resolved: dict[str, Any],
+    resume: bool,
+    stop_after_epoch: int | None,
+) -> dict[str, Any]:
+    """The training loop: epochs of optimiser steps, validation, checkpoints, early stop."""
+    model.to(device)
+    train_loader = make_loader(
+        dataset, "train", config.batch_size, shuffle=True, seed=config.seed,
+        workers=config.workers, pin_memory=device.type == "cuda",
+    )  # fmt: skip
+    # With several workers an epoch's batch count can vary by a partial batch; the schedule
+    # uses epoch 1's count (lr_at clamps past the end).
+    train_loader.dataset.set_epoch(1)
+    batches = len(train_loader.dataset)
+    if config.max_train_batches_per_epoch:
+        batches = min(batches, config.max_train_batches_per_epoch)
+    total_steps = config.epochs * batches
+    optimizer = torch.optim.AdamW(
+        model.parameters(), lr=config.lr, weight_decay=config.weight_decay
+    )
+    scaler = torch.amp.GradScaler(device.type, enabled=config.amp and device.type == "cuda")
+
+    def validate() -> dict[str, float]:
+        return _validate(dataset, model, config, device)
+
+    def checkpoint(name: str, progress: Progress, with_optimizer: bool) -> None:
+        _save(run_dir / name, model, optimizer if with_optimizer else None, scaler, config,
+              total_steps, resolved, progress)  # fmt: skip
+
+    if resume:
+        progress, rows = _resume(run_dir, dataset, model, optimizer, scaler, config)
+    else:
+        progress, rows = Progress(), [_row(0, 0, 0.0, math.nan, 0.0, validate())]
+        write_metrics(run_dir, rows)
+        log.info("epoch 0 (untrained): val loss %.3f, ADE 6 s %.3f m",
+                 rows[0]["val_loss"], rows[0]["val_ade_6s"])  # fmt: skip
+    while not progress.finished and progress.epoch < config.epochs:
+        progress.epoch += 1
+        epoch = progress.epoch
+        train_loader.dataset.set_epoch(epoch)
+        started = time.perf_counter()
+        count = min(batches, len(train_loader.dataset))
+        bar = tqdm(islice(train_loader, count), total=count, leave=False, dynamic_ncols=True,
+                   desc=f"epoch {epoch}/{config.epochs}")  # fmt: skip
+        progress.step, train_loss, lr = train_epoch(
+            model, bar, optimizer, scaler, config, step=progress.step, total_steps=total_steps
+        )
+        evaluated = epoch % config.eval_every_epochs == 0 or epoch == config.epochs
+        val = validate() if evaluated else {}
+        rows.append(_row(epoch, progress.step, lr, train_loss, time.perf_counter() - started, val))
+        _log_epoch(rows[-1], config.epochs)
+        if evaluated and val["val_ade_6s"] < progress.best_ade:
+            progress.best_ade, progress.best_epoch = val["val_ade_6s"], epoch
+            checkpoint("checkpoint_best.pt", progress, with_optimizer=False)
+        patience = config.early_stopping_patience
+        progress.early_stopped = bool(patience) and epoch - progress.best_epoch >= patience
+        progress.finished = progress.early_stopped or epoch >= config.epochs
+        checkpoint("checkpoint_last.pt", progress, with_optimizer=True)
+        write_metrics(run_dir, rows)
+        write_curves(run_dir, rows)
+        if progress.early_stopped:
+            log.info("early stop: no better val ADE for %d epochs (best %.3f m at epoch %d)",
+                     epoch - progress.best_epoch, progress.best_ade, progress.best_epoch)  # fmt: skip
+        if stop_after_epoch is not None and epoch >= stop_after_epoch:
+            break
+    return _summary(run_dir, str(model.config["name"]), progress)
+
+
+def train_epoch(
+    model: nn.Module,
+    batches: Iterable[Mapping[str, torch.Tensor]],
+    optimizer: torch.optim.Optimizer,
+    scaler: torch.amp.GradScaler,
+    config: TrainConfig,
+    *,
+    step: int,
+    total_steps: int,
+) -> tuple[int, float, float]:
+    """One pass over `batches`; returns (step after it, mean train loss, last lr).
+
+    The device is the model's; AMP (float16 autocast + loss scaling) is on when the scaler is.
+    """
+    device = next(model.parameters()).device
+    model.train()
+    loss_sum, count, lr = 0.0, 0, lr_at(step, total_steps, config)
+    for batch in batches:
+        lr = lr_at(step, total_steps, config)
+        for group in optimizer.param_groups:
+            group["lr"] = lr
+        raster, history, future = to_device(batch, device)
+        with torch.autocast(device.type, dtype=torch.float16, enabled=scaler.is_enabled()):
+            pred = model(raster, history)  # (B, 15, 2) metres
+        loss = huber_loss(pred.float(), future, config.huber_delta_m)
+        optimizer.zero_grad(set_to_none=True)
+        scaler.scale(loss).backward()
+        if config.grad_clip:
+            scaler.unscale_(optimizer)  # clip the true gradients, not the scaled ones
+            nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+        scaler.step(optimizer)
+        scaler.update()
+        step += 1
+        loss_sum, count = loss_sum + loss.item(), count + 1
+        if hasattr(batches, "set_postfix"):  # a tqdm bar
+            batches.set_postfix(loss=f"{loss_sum / count:.3f}", lr=f"{lr:.2e}")
+    return step, loss_sum / max(count, 1), lr
+
+
+# --------------------------------------------------------------------------------------------
+# The pieces of the loop
+
+
+def _check_splits(dataset: DatasetInfo, trains: bool) -> None:
+    for split in ("train", "val") if trains else ("val",):
+        if dataset.split_rows(split) == 0:
+            raise ConfigError(
+                f"{dataset.root / 'manifest.json'}: the {split} split has no samples; "
+                "nothing to train or validate on"
+            )
+
+
+def _validate(
+    dataset: DatasetInfo, model: nn.Module, config: TrainConfig, device: torch.device
+) -> dict[str, float]:
+    loader = make_loader(dataset, "val", config.batch_size, shuffle=False, workers=config.workers)
+    batches = tqdm(loader, desc="validate", leave=False)
+    metrics = evaluate_batches(model, batches, device, config.huber_delta_m)
+    return {f"val_{k}": v for k, v in metrics.items()}
+
+
+def _row(epoch: int, step: int, lr: float, train_loss: float, seconds: float, val: dict) -> dict:
+    return {
+        "epoch": epoch,
+        "step": step,
+        "lr": lr,
+        "train_loss": train_loss,
+        "seconds": round(seconds, 3),
+        "val_loss": val.get("val_loss", math.nan),
+        "val_ade_6s": val.get("val_ade_6s", math.nan),
+        "val_fde_6s": val.get("val_fde_6s", math.nan),
+    }
+
+
+def _log_epoch(row: dict[str, Any], epochs: int) -> None:
+    def fmt(value: float) -> str:
+        return "-" if math.isnan(value) else f"{value:.3f}"
+
+    log.info(
+        "epoch %d/%d step %d: train loss %.3f, val loss %s, val ADE 6 s %s m (%.1f s)",
+        row["epoch"], epochs, row["step"], row["train_loss"], fmt(row["val_loss"]),
+        fmt(row["val_ade_6s"]), row["seconds"],
+    )  # fmt: skip
+
+
+def _save(
+    path: Path,
+    model: nn.Module,
+    optimizer: torch.optim.Optimizer | None,
+    scaler: torch.amp.GradScaler,
+    config: TrainConfig,
+    total_steps: int,
+    resolved: dict[str, Any],
+    progress: Progress,
+) -> None:
+    save_checkpoint(
+        path,
+        model=model,
+        optimizer=optimizer,
+        scheduler_state={"kind": config.lr_schedule, "total_steps": total_steps},
+        step=progress.step,
+        epoch=progress.epoch,
+        config=resolved,
+        best_metric=progress.best_ade,
+        rng=capture_rng(),
+        extra={
+            "best_epoch": progress.best_epoch,
+            "finished": progress.finished,
+            "early_stopped": progress.early_stopped,
+            "scaler": scaler.state_dict() if scaler.is_enabled() else {},
+        },
+    )
+
+
+def _resume(run_dir, dataset, model, optimizer, scaler, config) -> tuple[Progress, list[dict]]:
+    """Model, optimiser, scaler and RNG as the last checkpoint left them."""
+    state = load_checkpoint(
+        run_dir / "checkpoint_last.pt",
+        expected_model=str(model.config["name"]),
+        expected_raster_shape=dataset.raster_shape,
+    )
+    model.load_state_dict(state["model"])
+    optimizer.load_state_dict(state["optimizer"])
+    scaler.load_state_dict(state["extra"].get("scaler") or scaler.state_dict())
+    restore_rng(state["rng"])
+    extra = state["extra"]
+    progress = Progress(state["step"], state["epoch"], state["best_metric"], extra["best_epoch"])
+    progress.early_stopped = bool(extra.get("early_stopped"))
+    progress.finished = bool(extra["finished"]) and (
+        progress.early_stopped or progress.epoch >= config.epochs
+    )
+    rows = [r for r in read_metrics(run_dir) if r["epoch"] <= progress.epoch]
+    log.info("resuming %s at epoch %d, step %d", run_dir, progress.epoch, progress.step)
+    return progress, rows
+
+
+def _write_untrained_run(dataset, run_dir, model, config, device, resolved) -> dict[str, Any]:
+    """A model without parameters (constant velocity): a run folder like any other."""
+    model.to(device)
+    row = _row(0, 0, 0.0, math.nan, 0.0, _validate(dataset, model, config, device))
+    write_metrics(run_dir, [row])
+    write_curves(run_dir, [row])
+    progress = Progress(best_ade=row["val_ade_6s"], finished=True)
+    scaler = torch.amp.GradScaler("cpu", enabled=False)
+    for name in ("checkpoint_last.pt", "checkpoint_best.pt"):
+        _save(run_dir / name, model, None, scaler, config, 0, resolved, progress)
+    log.info("%s needs no training: val ADE 6 s %.3f m", model.config["name"], row["val_ade_6s"])
+    return _summary(run_dir, str(model.config["name"]), progress)
+
+
+def _summary(run_dir: Path, model: str, progress: Progress, skipped: bool = False) -> dict:
+    return {
+        "run_dir": str(run_dir),
+        "model": model,
+        "epochs_done": progress.epoch,
+        "step": progress.step,
+        "best_epoch": progress.best_epoch,
+        "best_val_ade_6s": progress.best_ade,
+        "finished": progress.finished,
+        "skipped": skipped,
+    }
+
+
+__all__ = ["Progress", "train", "train_epoch"]

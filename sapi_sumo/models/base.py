@@ -1,0 +1,83 @@
+"""The contract every model of the zoo keeps (`TrajectoryModel`).
+
+Input (raw tensors, as the dataset yields them):
+    raster:  uint8 (B, m, 2, H, W); channel 0 = legally reachable areas (0/255),
+             channel 1 = surrounding traffic (0..255).
+    history: float32 (B, m, 2), metres in the target's frame at the last history step
+             (history[:, -1] == 0), x to the right, y forward.
+Output: (B, n, 2) future positions in the same frame, metres. Models normalise internally.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from torch import nn
+
+# Fixed scale between metres and the network's units: inputs are divided by it, outputs
+# multiplied. 20 m keeps 4.8 s of history and 6 s of future at urban speeds within about +-5.
+POSITION_SCALE_M = 20.0
+
+
+RASTER_CHANNELS = ("lra", "traffic")  # order of the raster's channel axis (axis 2)
+
+
+class TrajectoryModel(nn.Module):
+    """Base of every model: `forward(raster, history) -> (B, future_steps, 2)` in metres.
+
+    `config` holds the constructor arguments (the registry adds `name`), so that
+    `create_model(**model.config)` rebuilds the same architecture and a checkpoint can be
+    checked against a model name and raster size. A model fed a raster of another size than
+    `raster_hw` raises ValueError, even when its layers could cope: a model is tied to the
+    raster geometry (metres per pixel, field of view) it was built and trained for.
+    """
+
+    requires_training: bool = True
+
+    def __init__(
+        self,
+        *,
+        raster_hw: Sequence[int] = (96, 48),
+        history_steps: int = 12,
+        future_steps: int = 15,
+    ) -> None:
+        super().__init__()
+        if len(raster_hw) != 2 or any(int(v) < 1 for v in raster_hw):
+            raise ValueError(f"raster_hw must be two positive ints (H, W), got {raster_hw!r}")
+        if history_steps < 2:
+            raise ValueError(f"history_steps must be >= 2, got {history_steps}")
+        if future_steps < 1:
+            raise ValueError(f"future_steps must be >= 1, got {future_steps}")
+        self.raster_hw: tuple[int, int] = (int(raster_hw[0]), int(raster_hw[1]))
+        self.history_steps = int(history_steps)
+        self.future_steps = int(future_steps)
+        self.config: dict[str, Any] = {
+            "raster_hw": self.raster_hw,
+            "history_steps": self.history_steps,
+            "future_steps": self.future_steps,
+        }
+
+    def check_inputs(self, raster: torch.Tensor, history: torch.Tensor) -> None:
+        """Raise ValueError naming the tensor whose shape breaks the contract."""
+        m = self.history_steps
+        h, w = self.raster_hw
+        expected = (m, len(RASTER_CHANNELS), h, w)
+        if raster.dim() != 5 or tuple(raster.shape[1:]) != expected:
+            raise ValueError(
+                f"{type(self).__name__}: raster must be (B, {m}, 2, {h}, {w}), "
+                f"got {tuple(raster.shape)} (model built for raster_hw={self.raster_hw})"
+            )
+        if history.dim() != 3 or tuple(history.shape[1:]) != (m, 2):
+            raise ValueError(
+                f"{type(self).__name__}: history must be (B, {m}, 2), got {tuple(history.shape)}"
+            )
+        if raster.shape[0] != history.shape[0]:
+            raise ValueError(
+                f"{type(self).__name__}: batch sizes differ: raster {raster.shape[0]}, "
+                f"history {history.shape[0]}"
+            )
+
+
+__all__ = ["POSITION_SCALE_M", "RASTER_CHANNELS", "TrajectoryModel"]

@@ -1,0 +1,231 @@
+"""`make eval`: evaluate run folders on a dataset split and write the report folder.
+
+    results = write_report(["runs/sapi-default", "runs/cv"], "data/default", "reports/default")
+
+Report folder (written into a staging folder inside it, then renamed into place, so an error
+midway leaves the old report untouched; an existing report is replaced only with
+`overwrite`, and never a folder that holds anything sapi-sumo did not write):
+    results.json              per model: paper metrics, per-step errors, breakdowns, eval rate
+    results.md                the paper-style table, breakdown tables, the paper's Table I
+    predictions/<label>.npz   pred (N,15,2), gt (N,15,2), sample_id (N,): the table's source
+    error_vs_step.png         mean displacement error against prediction time, per model
+    render_<kind>.png         bird's-eye scenario renders of the best model
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import shutil
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from sapi_sumo.config import ConfigError
+from sapi_sumo.data.manifest import DatasetInfo, open_dataset
+from sapi_sumo.data.shards import read_sample_raster
+from sapi_sumo.horizon import FUTURE_STEPS, STEP_S
+from sapi_sumo.io import (
+    LOCK,
+    MARKER,
+    FolderClaim,
+    FolderKind,
+    check_writable_folder,
+    claim_folder,
+    read_json,
+    refuse_foreign,
+    temp_path,
+)
+from sapi_sumo.learn.evaluate import evaluate_runs
+from sapi_sumo.learn.predict import constant_velocity_xy
+from sapi_sumo.report.examples import load_scene, pick_examples
+from sapi_sumo.report.tables import PAPER_TABLE_I, json_safe, markdown_table, results_markdown
+from sapi_sumo.scene.render_sample import render_scenario
+from sapi_sumo.viz.charts import line_chart
+from sapi_sumo.viz.grid import save_png
+
+log = logging.getLogger(__name__)
+
+
+def _is_legacy_report(path: Path) -> bool:
+    results = read_json(path / "results.json")
+    return isinstance(results, dict) and {"models", "metric_keys"} <= set(results)
+
+
+REPORT_FOLDER = FolderKind(
+    "report",
+    (
+        "results.json",
+        "results.md",
+        "error_vs_step.png",
+        "render_*.png",
+        "predictions/*.npz",
+    ),
+    _is_legacy_report,
+)
+
+
+def error_vs_step_chart(models: Sequence[Mapping[str, Any]]) -> np.ndarray:
+    """Mean displacement error against prediction time, one line per model."""
+    times_s = [STEP_S * (k + 1) for k in range(FUTURE_STEPS)]
+    series = {e["title"] + f" ({e['label']})": (times_s, e["per_step_error_m"]) for e in models}
+    dashed = {e["title"] + f" ({e['label']})" for e in models if e["model"] == "constant_velocity"}
+    return line_chart(
+        series,
+        title="displacement error against prediction horizon",
+        x_label="seconds ahead",
+        y_label="mean error (m)",
+        width=900,
+        height=550,
+        dashed=dashed,
+    )
+
+
+def _best_index(models: Sequence[Mapping[str, Any]]) -> int:
+    """SAPI (its best run) when evaluated, else the model with the lowest 6 s ADE."""
+
+    def ade(i: int) -> float:
+        value = models[i]["metrics"]["ade_6s"]
+        return value if math.isfinite(value) else math.inf
+
+    sapi = [i for i, e in enumerate(models) if e["model"] == "sapi"]
+    return min(sapi or range(len(models)), key=ade)
+
+
+def _write_renders(
+    folder: Path,
+    dataset: DatasetInfo,
+    split: str,
+    entry: Mapping[str, Any],
+    preds: Mapping[str, Any],
+    cv_pred: np.ndarray,
+) -> dict[str, dict[str, Any]]:
+    examples = pick_examples(preds, future_xy_m=preds["gt"])
+    written = {}
+    for kind, index in tqdm(examples.items(), desc="renders", leave=False):
+        run_id, time_s = str(preds["run_id"][index]), float(preds["time_s"][index])
+        scene = load_scene(dataset.root, run_id, time_s)
+        raster = read_sample_raster(dataset, split, index) if scene is None else None
+        pred, gt, cv = preds["pred"][index], preds["gt"][index], cv_pred[index]
+        errors = np.linalg.norm(pred - gt, axis=-1)
+        cv_errors = np.linalg.norm(cv - gt, axis=-1)
+        title = f"{kind.replace('_', ' ')}: {entry['title']} ({entry['label']})"
+        subtitle = (
+            f"6 s ADE {errors.mean():.2f} m, FDE {errors[-1]:.2f} m  (const. vel. "
+            f"{cv_errors.mean():.2f} / {cv_errors[-1]:.2f} m)\n{preds['sample_id'][index]}, "
+            f"{float(preds['speed_mps'][index]):.1f} m/s"
+            + ("" if scene is not None else "  (raster view: no tracks)")
+        )
+        image = render_scenario(
+            origin_xy_m=(float(preds["origin_x_m"][index]), float(preds["origin_y_m"][index])),
+            heading_rad=float(preds["origin_heading_rad"][index]),
+            history_xy_m=preds["history"][index],
+            future_xy_m=gt,
+            pred_xy_m=pred,
+            cv_xy_m=cv,
+            title=title,
+            subtitle=subtitle,
+            target_id=str(preds["vehicle_id"][index]),
+            scene=scene,
+            raster=raster,
+            raster_metres_per_px=dataset.metres_per_px,
+        )
+        name = f"render_{kind}.png"
+        save_png(folder / name, image)
+        written[kind] = {
+            "file": name,
+            "index": int(index),
+            "sample_id": str(preds["sample_id"][index]),
+            "model": entry["label"],
+            "ade_6s": float(errors.mean()),
+            "fde_6s": float(errors[-1]),
+            "background": "tracks" if scene is not None else "raster",
+        }
+    return written
+
+
+def _replace_report(claim: FolderClaim, staging: Path) -> None:
+    """Swap the staged report in: delete the old report's files, rename the new ones in."""
+    target = claim.path
+    for entry in sorted(target.iterdir()):
+        if entry.name in (MARKER, LOCK, staging.name):
+            continue
+        if entry.is_dir():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
+    for entry in sorted(staging.iterdir()):
+        os.replace(entry, target / entry.name)
+    staging.rmdir()
+
+
+def write_report(
+    run_dirs: Sequence[str | Path],
+    data_dir: str | Path,
+    report_dir: str | Path,
+    split: str = "test",
+    device: str = "auto",
+    *,
+    batch_size: int = 256,
+    renders: bool = True,
+    overwrite: bool = False,
+) -> dict[str, Any]:
+    """Evaluate every run folder on `split` of `data_dir`; write `report_dir` (module doc).
+
+    Returns:
+        The content of results.json (models sorted like the paper's table), plus
+        "report_dir" and "markdown_table".
+    """
+    if not run_dirs:
+        raise ConfigError("no run folders to evaluate")
+    dataset = open_dataset(data_dir)
+    target = Path(report_dir)
+    check_writable_folder(target, REPORT_FOLDER)
+    if target.is_dir() and any(target.iterdir()):
+        refuse_foreign(target, REPORT_FOLDER)
+        if not overwrite:
+            raise ConfigError(
+                f"{target}: a report is already there; pass --overwrite to replace it"
+            )
+    results, all_preds = evaluate_runs(run_dirs, dataset, split, device, batch_size=batch_size)
+    results.update(paper_table_i=PAPER_TABLE_I, renders={})
+    entries = results["models"]
+    with claim_folder(target, REPORT_FOLDER) as claim:
+        refuse_foreign(target, REPORT_FOLDER)
+        tmp = temp_path(target / "staging")
+        tmp.mkdir()
+        try:
+            for label, preds in all_preds.items():
+                path = tmp / "predictions" / f"{label}.npz"
+                path.parent.mkdir(exist_ok=True)
+                np.savez_compressed(
+                    path, pred=preds["pred"], gt=preds["gt"], sample_id=preds["sample_id"]
+                )
+            save_png(tmp / "error_vs_step.png", error_vs_step_chart(entries))
+            if renders and entries:
+                best = entries[_best_index(entries)]
+                cv_entry = next((e for e in entries if e["model"] == "constant_velocity"), None)
+                preds = all_preds[best["label"]]
+                cv_pred = (
+                    all_preds[cv_entry["label"]]["pred"]
+                    if cv_entry is not None
+                    else constant_velocity_xy(preds["history"])
+                )
+                results["renders"] = _write_renders(tmp, dataset, split, best, preds, cv_pred)
+            safe = json_safe(results)
+            (tmp / "results.json").write_text(json.dumps(safe, indent=2, allow_nan=False) + "\n")
+            (tmp / "results.md").write_text(results_markdown(results))
+            _replace_report(claim, tmp)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    log.info("report written to %s", target)
+    return {**safe, "report_dir": str(target), "markdown_table": markdown_table(entries)}
+
+
+__all__ = ["REPORT_FOLDER", "error_vs_step_chart", "write_report"]

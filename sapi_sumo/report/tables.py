@@ -1,0 +1,119 @@
+"""The report's tables in Markdown: the paper-style table, breakdowns, the paper's Table I."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from sapi_sumo.horizon import FUTURE_STEPS, STEP_S
+from sapi_sumo.learn.predict import BREAKDOWN_COLUMNS
+from sapi_sumo.models.registry import model_title
+
+PAPER_TABLE_I = {  # Zhang et al. 2023, Table I: proprietary data; a reference, not a target
+    "resnet34": {"ade_6s": 4.68},
+    "lstm": {"ade_6s": 2.90},
+    "sapi_no_lra": {"ade_6s": 2.68},
+    "sapi_no_traffic": {"ade_6s": 2.19},
+    "sapi": {"ade_6s": 1.84, "fde_6s": 4.32},
+}
+
+
+TABLE_COLUMNS = (
+    ("fde_4s", "4 s FDE (m)"),
+    ("fde_4s_std", "4 s FDE std"),
+    ("fde_6s", "6 s FDE (m)"),
+    ("fde_6s_std", "6 s FDE std"),
+    ("ade_6s", "6 s ADE (m)"),
+    ("miss_rate_2m_6s", "miss rate (>2 m at 6 s)"),
+)
+
+
+def json_safe(obj: Any) -> Any:
+    """NaN and inf to None (strict JSON), numpy scalars to Python."""
+    if isinstance(obj, Mapping):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def _fmt(value: Any, digits: int = 2) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return f"{value:.{digits}f}"
+
+
+def markdown_table(models: Sequence[Mapping[str, Any]]) -> str:
+    """The paper-style table: one row per model, in the given order."""
+    head = ["model", "run", "trained on"] + [title for _, title in TABLE_COLUMNS]
+    head += ["samples", "samples/s"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for entry in models:
+        m = entry["metrics"]
+        cells = [entry["title"], f"`{entry['label']}`", str(entry.get("trained_on") or "-")]
+        cells += [_fmt(m[key], 3 if key == "miss_rate_2m_6s" else 2) for key, _ in TABLE_COLUMNS]
+        cells += [str(m["count"]), _fmt(entry["samples_per_s"], 0)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _breakdown_table(models: Sequence[Mapping[str, Any]], grouping: str) -> str:
+    labels = sorted({key for e in models for key in e["breakdown"][grouping]})
+    first = models[0]["breakdown"][grouping]
+    head = ["model"] + [f"{lb} (n={first.get(lb, {}).get('count', 0)})" for lb in labels]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for entry in models:
+        groups = entry["breakdown"][grouping]
+        cells = [entry["title"]] + [
+            _fmt(groups[lb]["ade_6s"]) if lb in groups else "-" for lb in labels
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def results_markdown(results: Mapping[str, Any]) -> str:
+    """results.md: the main table, the breakdowns (6 s ADE) and the paper's Table I."""
+    models = results["models"]
+    ds = results["dataset"]
+    parts = [
+        f"# Evaluation on `{ds['name']}` ({results['split']} split, {ds['samples']} samples)",
+        "",
+        f"Displacement errors in metres over the {FUTURE_STEPS} future steps of {STEP_S} s; "
+        "FDE at 4 s and 6 s with their standard deviation over samples; miss rate = share of "
+        f"samples more than 2 m off at 6 s. Device: {results['device']}; samples/s is model "
+        "time only (forward pass and copies).",
+        "",
+        markdown_table(models),
+        "",
+    ]
+    for grouping in BREAKDOWN_COLUMNS:
+        parts += [f"## 6 s ADE (m) by {grouping}", "", _breakdown_table(models, grouping), ""]
+    parts += [
+        "## Paper's Table I, for reference",
+        "",
+        "Zhang et al. 2023 (arXiv 2306.01812) on their proprietary intersection data: not the "
+        "same data, so not a target to match.",
+        "",
+        "| model | 6 s ADE (m) | 6 s FDE (m) |",
+        "|---|---|---|",
+    ]
+    for name, numbers in PAPER_TABLE_I.items():
+        parts.append(
+            f"| {model_title(name)} | {_fmt(numbers.get('ade_6s'))} | "
+            f"{_fmt(numbers.get('fde_6s'))} |"
+        )
+    if results.get("renders"):
+        parts += ["", "## Scenario renders", ""]
+        for kind, render in results["renders"].items():
+            parts.append(f"- {kind}: `{render['file']}` (sample `{render['sample_id']}`)")
+    return "\n".join(parts) + "\n"
+
+
+__all__ = ["PAPER_TABLE_I", "TABLE_COLUMNS", "json_safe", "markdown_table", "results_markdown"]

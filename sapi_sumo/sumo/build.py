@@ -1,0 +1,183 @@
+"""Shipped intersection networks: build them with netconvert; resolve any network to a file.
+
+A shipped network lives in `networks/<name>/` as plain XML (`<name>.nod.xml`, `<name>.edg.xml`,
+optionally `<name>.con.xml` / `<name>.tll.xml`) plus `network.toml`, which says what the network
+claims to be (junction kind, control, legs, movements). `build_network` turns the XML into
+`networks/<name>/<name>.net.xml`; the build is deterministic (the date comment netconvert
+writes is stripped), skipped when the sources have not changed (`<name>.sha256` stamp), and
+never replaces a `.net.xml` it did not build. Any other network (`.net.xml` or `.net.xml.gz`)
+is used as it is; sumo/netreader.py reads them all.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from sapi_sumo.config import NETWORKS_DIR, ConfigError, load_toml
+from sapi_sumo.io import atomic_write_bytes, atomic_write_text
+from sapi_sumo.sumo.binaries import binary
+from sapi_sumo.sumo.netreader import read_lane_graph
+
+# Options shared by every shipped network. Node coordinates stay as written (the
+# intersection centre is the origin); no U-turns; lanes 3.5 m wide come from the edge XML.
+NETCONVERT_OPTIONS = (
+    "--offset.disable-normalization",
+    "--no-turnarounds",
+    "--junctions.corner-detail",
+    "5",
+    "--tls.default-type",
+    "static",
+    "--tls.cycle.time",
+    "90",
+    "--no-warnings",
+)
+
+
+_SOURCE_SUFFIXES = {".nod.xml": "-n", ".edg.xml": "-e", ".con.xml": "-x", ".tll.xml": "-i"}
+
+
+_HEADER = re.compile(rb"<!-- generated on .*?-->\s*", re.DOTALL)
+
+
+@dataclass(frozen=True)
+class NetworkInfo:
+    """What a shipped network claims (from `network.toml`)."""
+
+    name: str
+    junction_id: str
+    junction_kind: str  # four_leg | t
+    control: str  # signalised | priority | allway_stop | right_before_left
+    sumo_junction_type: str
+    legs: int
+    approaches: tuple[str, ...]
+    movements: dict[str, tuple[str, ...]]
+
+
+def network_names() -> list[str]:
+    return sorted(p.name for p in NETWORKS_DIR.iterdir() if (p / "network.toml").is_file())
+
+
+def network_info(name: str) -> NetworkInfo:
+    path = NETWORKS_DIR / name / "network.toml"
+    if not path.is_file():
+        raise ConfigError(f"{path}: unknown network {name!r} (known: {', '.join(network_names())})")
+    data = load_toml(path)
+    return NetworkInfo(
+        name=name,
+        junction_id=data["junction_id"],
+        junction_kind=data["junction_kind"],
+        control=data["control"],
+        sumo_junction_type=data["sumo_junction_type"],
+        legs=int(data["legs"]),
+        approaches=tuple(data["approaches"]),
+        movements={k: tuple(v) for k, v in data["movements"].items()},
+    )
+
+
+def _sources(name: str) -> list[Path]:
+    folder = NETWORKS_DIR / name
+    return [
+        folder / f"{name}{suffix}"
+        for suffix in _SOURCE_SUFFIXES
+        if (folder / f"{name}{suffix}").is_file()
+    ]
+
+
+def _sources_digest(sources: list[Path]) -> str:
+    h = hashlib.sha256()
+    for path in sources:
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    h.update(" ".join(NETCONVERT_OPTIONS).encode())
+    return h.hexdigest()
+
+
+def build_network(name: str, *, force: bool = False) -> Path:
+    """Build `networks/<name>/<name>.net.xml` from its plain XML; returns the net path."""
+    network_info(name)  # unknown names fail here, with the list of known ones
+    sources = _sources(name)
+    out = NETWORKS_DIR / name / f"{name}.net.xml"
+    stamp = out.with_suffix(".sha256")
+    digest = _sources_digest(sources)
+    if not force and out.is_file() and stamp.is_file() and stamp.read_text().strip() == digest:
+        return out
+    if out.exists() and not stamp.is_file():
+        raise ConfigError(
+            f"{out}: exists but was not built by sapi-sumo (no {stamp.name}); not replacing it"
+        )
+    args = [binary("netconvert")]
+    for path in sources:
+        args += [_SOURCE_SUFFIXES[path.name[len(name) :]], str(path)]
+    with tempfile.TemporaryDirectory(dir=out.parent, prefix=f".{name}.tmp-") as work:
+        tmp = Path(work) / out.name
+        proc = subprocess.run(
+            args + ["-o", str(tmp), *NETCONVERT_OPTIONS], capture_output=True, text=True
+        )
+        if proc.returncode != 0:
+            first = (proc.stderr or proc.stdout).strip().splitlines()
+            raise ConfigError(
+                f"{sources[0].parent}: netconvert failed: {first[0] if first else '?'}"
+            )
+        data = _HEADER.sub(b"", tmp.read_bytes(), count=1)
+    stamp.unlink(missing_ok=True)  # a net without its stamp is never taken as up to date
+    atomic_write_bytes(out, data)
+    atomic_write_text(stamp, digest + "\n")
+    return out
+
+
+NET_SUFFIXES = (".net.xml.gz", ".net.xml", ".xml.gz", ".xml")
+
+
+def network_stem(network: str | Path) -> str:
+    """The name of a network: a shipped name as is, a file's name without `.net.xml[.gz]`."""
+    name = Path(network).name
+    for suffix in NET_SUFFIXES:
+        if name.endswith(suffix):
+            return name[: -len(suffix)]
+    return name
+
+
+def remove_built_networks() -> int:
+    """Delete every `networks/<name>/<name>.net.xml` this tool built (it has its stamp)."""
+    count = 0
+    for name in network_names():
+        out = NETWORKS_DIR / name / f"{name}.net.xml"
+        stamp = out.with_suffix(".sha256")
+        if out.is_file() and stamp.is_file():
+            out.unlink()
+            stamp.unlink()
+            count += 1
+    return count
+
+
+def resolve_network(network: str) -> Path:
+    """A shipped network name (built on demand) or a path to an existing `.net.xml[.gz]`."""
+    if network.endswith(NET_SUFFIXES) or os.sep in network:
+        path = Path(network)
+        check_net_file(path)
+        return path
+    return build_network(network)
+
+
+def check_net_file(path: Path) -> None:
+    """Fail with one line naming the file if it is missing or not a readable SUMO network."""
+    read_lane_graph(path)
+
+
+__all__ = [
+    "NETCONVERT_OPTIONS",
+    "NetworkInfo",
+    "build_network",
+    "check_net_file",
+    "network_info",
+    "network_names",
+    "network_stem",
+    "remove_built_networks",
+    "resolve_network",
+]
