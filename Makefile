@@ -74,6 +74,7 @@ test: setup
 lint: setup
 	$(PY) -m ruff check sapi_sumo tests
 	$(PY) -m ruff format --check sapi_sumo tests
+	$(PY) -m mypy
 
 bench: setup
 	$(PY) -m sapi_sumo bench

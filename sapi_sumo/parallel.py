@@ -100,7 +100,7 @@ class _Pool:
                     busy[conn] = index
                 sentinels = {proc.sentinel: proc for proc, _ in workers}
                 ready = wait([*busy, *sentinels])
-                for item in [r for r in ready if r in busy]:
+                for item in [r for r in ready if isinstance(r, Connection) and r in busy]:
                     index = busy.pop(item)
                     try:
                         status, payload = item.recv()
@@ -114,10 +114,10 @@ class _Pool:
                     else:
                         message, details = payload
                         raise WorkerError(message, details)
-                for item in ready:
-                    proc = sentinels.get(item) if isinstance(item, int) else None
-                    if proc is not None and not proc.is_alive():
-                        raise WorkerError(f"a worker process exited (code {proc.exitcode})")
+                for sentinel in [r for r in ready if isinstance(r, int)]:
+                    dead = sentinels.get(sentinel)
+                    if dead is not None and not dead.is_alive():
+                        raise WorkerError(f"a worker process exited (code {dead.exitcode})")
             for _, conn in workers:
                 conn.send(None)
         finally:

@@ -118,3 +118,36 @@ def busy_four_leg_net(folder: Path) -> Path:
             f'<edge id="{leg}_out" from="C" to="{leg}" numLanes="2" speed="13.9"/>',
         ]
     return build_net(folder, "busy_four_leg", "\n".join(nodes), "\n".join(edges))
+
+
+def split_carriageway_net(folder: Path) -> Path:
+    """A signalised crossing of a two-lane road (west-east) with a divided road (north-south).
+
+    The divided road's two one-way carriageways run 16 m apart (a median) from separate end
+    nodes, N1/N2 and S1/S2, into the one junction C: eight neighbouring nodes, four legs.
+    """
+    nodes = "\n".join(
+        [
+            '<node id="C" x="0" y="0" type="traffic_light"/>',
+            '<node id="W" x="-200" y="0" type="priority"/>',
+            '<node id="E" x="200" y="0" type="priority"/>',
+            '<node id="N1" x="-8" y="200" type="priority"/>',
+            '<node id="N2" x="8" y="200" type="priority"/>',
+            '<node id="S1" x="8" y="-200" type="priority"/>',
+            '<node id="S2" x="-8" y="-200" type="priority"/>',
+        ]
+    )
+    edges = "\n".join(
+        [
+            '<edge id="WC" from="W" to="C" numLanes="1" speed="13.9"/>',
+            '<edge id="CW" from="C" to="W" numLanes="1" speed="13.9"/>',
+            '<edge id="EC" from="E" to="C" numLanes="1" speed="13.9"/>',
+            '<edge id="CE" from="C" to="E" numLanes="1" speed="13.9"/>',
+            # southbound carriageway on the west side of the median, northbound on the east
+            '<edge id="NC" from="N1" to="C" numLanes="2" speed="13.9" shape="-8,200 -8,12"/>',
+            '<edge id="CN" from="C" to="N2" numLanes="2" speed="13.9" shape="8,12 8,200"/>',
+            '<edge id="SC" from="S1" to="C" numLanes="2" speed="13.9" shape="8,-200 8,-12"/>',
+            '<edge id="CS" from="C" to="S2" numLanes="2" speed="13.9" shape="-8,-12 -8,-200"/>',
+        ]
+    )
+    return build_net(folder, "split", nodes, edges)

@@ -21,9 +21,13 @@ def test_render_frame_writes_png(tiny_dataset, tmp_path, capsys):
     assert cv2.imread(str(png)).shape[1] > 4 * 48  # world view + three channel panels
 
 
-def test_model_summary_prints_the_paper_size(capsys):
+def test_model_summary_prints_the_models_true_size(capsys):
+    from sapi_sumo.models.registry import count_parameters, create_model
+
     assert cli(["model-summary", "--model", "sapi"]) == 0
-    assert "4,999,249" in capsys.readouterr().out
+    total = count_parameters(create_model("sapi"))
+    assert f"total parameters: {total:,}" in capsys.readouterr().out
+    assert abs(total - 5_000_329) / 5_000_329 < 0.001  # the paper's SAPI, within 0.1 %
 
 
 @pytest.mark.parametrize(

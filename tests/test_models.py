@@ -128,3 +128,20 @@ def test_model_summary_lists_layers_and_total() -> None:
     for layer in ("conv3d", "pool3d", "conv2d", "lstm", "conv1d_a", "refiner_w1", "gru", "output"):
         assert layer in text
     assert "(1, 16, 24, 12)" in text  # conv2d output shape at 96 x 48
+
+
+@pytest.mark.parametrize("name", ["sapi", "sapi_no_lra", "sapi_no_traffic"])
+def test_folded_scene_encoder_equals_the_conv3d(name: str) -> None:
+    """The CPU path (Conv3d run as a 2-D convolution, 1/255 folded into the weights) computes
+    the paper's Conv3d -> AvgPool3d path: CI has no GPU, so compare both here."""
+    torch.manual_seed(0)
+    model = create_model(name).eval()
+    raster = torch.randint(0, 256, (3, 12, 2, 96, 48), dtype=torch.uint8)
+    history = torch.randn(3, 12, 2) * 5
+    with torch.no_grad():
+        model.fold_conv3d = True
+        folded = model(raster, history)
+        model.fold_conv3d = False
+        plain = model(raster, history)
+    assert torch.allclose(folded, plain, atol=1e-4, rtol=1e-4)
+    assert folded.abs().max() > 0  # not trivially equal

@@ -63,3 +63,28 @@ def test_junctions(graph):
 
 def test_read_once_per_process(graph):
     assert read_lane_graph(graph.net_path) is graph
+
+
+def test_a_divided_road_counts_as_two_legs_not_four(tmp_path):
+    from scene_nets import split_carriageway_net
+
+    graph = read_lane_graph(split_carriageway_net(tmp_path))
+    centre = graph.junctions["C"]
+    neighbours = {graph.edges[e].from_node for e in centre.incoming}
+    neighbours |= {graph.edges[e].to_node for e in centre.outgoing}
+    assert len(neighbours) == 6  # W, E, N1, N2, S1, S2: counting ends would say 6 legs
+    (crossing,) = find_intersections(graph)
+    legs = {leg.name: leg for leg in crossing.legs}
+    assert crossing.n_legs == 4 and set(legs) == {"N", "E", "S", "W"}
+    assert (legs["N"].in_edge, legs["N"].exit_edge) == ("NC", "CN")
+    assert (legs["S"].in_edge, legs["S"].exit_edge) == ("SC", "CS")
+    assert legs["N"].exits_by_movement["straight"] == "CS"
+
+
+def test_labels_of_an_imported_intersection():
+    from sapi_sumo.sumo.intersections import control_label, junction_kind
+
+    assert [junction_kind(n) for n in (3, 4, 5)] == ["t", "four_leg", "5_leg"]
+    assert control_label(["traffic_light", "priority"]) == "signalised"
+    assert control_label(["priority", "priority"]) == "priority"
+    assert control_label(["priority", "right_before_left"]) == "mixed"

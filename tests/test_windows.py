@@ -45,8 +45,7 @@ def test_window_count(n, stride, expected):
         stride_steps=stride,
         max_distance_m=1e9,
     )
-    assert len(w.rows) == expected
-    assert w.rows.shape[1:] == (27,) if expected else True
+    assert w.rows.shape == (expected, 27)
 
 
 def test_gap_splits_a_vehicle_that_left_and_came_back():

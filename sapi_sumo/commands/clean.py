@@ -67,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
     if not root.is_dir():
         raise ConfigError(f"{root}: folder not found")
     kinds = _kinds()
-    removed, kept = [], []
+    removed: list[Path] = []
+    kept: list[Path] = []
     for path in _candidates(root):
         (removed if remove_owned(path, kinds) else kept).append(path)
     for parent in ("runs", "data", "reports"):  # folders left empty by the removal

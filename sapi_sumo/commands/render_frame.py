@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from sapi_sumo.io import FolderKind
 
@@ -41,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
         near = np.argsort(np.hypot(step["x_m"], step["y_m"]))
         turning = [i for i in near if "_left" in ids[i] or "_right" in ids[i]]
         targets = [ids[(turning or list(near))[0]]]
-    vehicles = {
+    vehicles: dict[str, Any] = {
         "vehicle_ids": ids,
         **{k: step[k] for k in ("x_m", "y_m", "heading_rad", "speed_mps", "length_m", "width_m")},
         "lane_ids": list(step["lane_id"]),

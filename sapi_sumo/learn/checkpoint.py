@@ -19,13 +19,14 @@ import random
 import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
 from torch import nn
 
 from sapi_sumo.config import ConfigError
+from sapi_sumo.models.base import TrajectoryModel
 from sapi_sumo.models.registry import create_model
 
 CHECKPOINT_FORMAT = 1
@@ -33,7 +34,7 @@ CHECKPOINT_FORMAT = 1
 
 def capture_rng() -> dict[str, Any]:
     """The state of every random generator (torch CPU and CUDA, numpy, random) as tensors."""
-    np_state = np.random.get_state()
+    np_state = cast(tuple, np.random.get_state(legacy=True))
     py_version, py_state, py_gauss = random.getstate()
     return {
         "torch": torch.get_rng_state(),
@@ -179,7 +180,7 @@ def model_from_checkpoint(
     expected_model: str | None = None,
     expected_raster_shape: Sequence[int] | None = None,
     map_location: str | torch.device = "cpu",
-) -> nn.Module:
+) -> TrajectoryModel:
     """Rebuild the model of a checkpoint (registry + strict state dict), in eval mode."""
     state = load_checkpoint(
         path,

@@ -111,7 +111,8 @@ def evaluate_runs(
     dev = resolve_device(device)
     paths = [Path(p) for p in run_dirs]
     labels = _unique_labels(paths)
-    entries, all_preds = [], {}
+    entries: list[dict[str, Any]] = []
+    all_preds: dict[str, dict[str, Any]] = {}
     for path, label in zip(tqdm(paths, desc="evaluate", unit="model"), labels, strict=True):
         preds = predict_split(path, dataset, split, dev, batch_size)
         if all_preds and not np.array_equal(

@@ -18,7 +18,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from itertools import islice
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import torch
 from torch import nn
@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.manifest import DatasetInfo, open_dataset
-from sapi_sumo.data.stream import make_loader
+from sapi_sumo.data.stream import ShardStream, make_loader
 from sapi_sumo.io import claim_folder
 from sapi_sumo.learn.checkpoint import capture_rng, load_checkpoint, restore_rng, save_checkpoint
 from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
@@ -41,6 +41,7 @@ from sapi_sumo.learn.run_folder import (
     write_metrics,
 )
 from sapi_sumo.learn.train_config import TrainConfig, lr_at
+from sapi_sumo.models.base import TrajectoryModel
 from sapi_sumo.models.registry import create_model
 
 log = logging.getLogger(__name__)
@@ -117,7 +118,7 @@ def train(
 def _fit(
     dataset: DatasetInfo,
     run_dir: Path,
-    model: nn.Module,
+    model: TrajectoryModel,
     config: TrainConfig,
     device: torch.device,
     resolved: dict[str, Any],
@@ -130,10 +131,11 @@ def _fit(
         dataset, "train", config.batch_size, shuffle=True, seed=config.seed,
         workers=config.workers, pin_memory=device.type == "cuda",
     )  # fmt: skip
+    stream = cast(ShardStream, train_loader.dataset)
     # With several workers an epoch's batch count can vary by a partial batch; the schedule
     # uses epoch 1's count (lr_at clamps past the end).
-    train_loader.dataset.set_epoch(1)
-    batches = len(train_loader.dataset)
+    stream.set_epoch(1)
+    batches = len(stream)
     if config.max_train_batches_per_epoch:
         batches = min(batches, config.max_train_batches_per_epoch)
     total_steps = config.epochs * batches
@@ -159,9 +161,9 @@ def _fit(
     while not progress.finished and progress.epoch < config.epochs:
         progress.epoch += 1
         epoch = progress.epoch
-        train_loader.dataset.set_epoch(epoch)
+        stream.set_epoch(epoch)
         started = time.perf_counter()
-        count = min(batches, len(train_loader.dataset))
+        count = min(batches, len(stream))
         bar = tqdm(islice(train_loader, count), total=count, leave=False, dynamic_ncols=True,
                    desc=f"epoch {epoch}/{config.epochs}")  # fmt: skip
         progress.step, train_loss, lr = train_epoch(

@@ -35,6 +35,7 @@ class TrajectoryModel(nn.Module):
     """
 
     requires_training: bool = True
+    config: dict[str, Any]  # name (added by the registry) and constructor arguments
 
     def __init__(
         self,

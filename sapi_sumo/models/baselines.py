@@ -162,6 +162,7 @@ class ConstantVelocity(TrajectoryModel):
         self.config.update(velocity_steps=velocity_steps)
         self.velocity_steps = velocity_steps
         steps = torch.arange(1, self.future_steps + 1, dtype=torch.float32)
+        self._future_steps: torch.Tensor
         self.register_buffer("_future_steps", steps.view(1, -1, 1), persistent=False)
 
     def forward(self, raster: torch.Tensor, history: torch.Tensor) -> torch.Tensor:

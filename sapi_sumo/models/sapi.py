@@ -139,6 +139,10 @@ class SAPI(TrajectoryModel):
         self.output = nn.Linear(decoder_hidden[1], n * 2)
         self.relu = nn.ReLU()
 
+    # None: fold the Conv3d into a 2-D convolution on CPU (faster), use it as is elsewhere.
+    # Exporters (ONNX) set False: a computed weight is no constant for them.
+    fold_conv3d: bool | None = None
+
     def _scene_maps(self, raster: torch.Tensor) -> torch.Tensor:
         """Conv3d -> ReLU -> AvgPool3d -> squeeze -> Conv2d -> ReLU on the uint8 raster / 255.
 
@@ -147,16 +151,23 @@ class SAPI(TrajectoryModel):
         channels-last layout (converted while still uint8), with the 1/255 folded into its
         weights and the depth-1 pooling as a 2-D pooling: same function, about 3x faster.
         """
+        fold = raster.device.type == "cpu" if self.fold_conv3d is None else self.fold_conv3d
+        return self._scene_maps_folded(raster) if fold else self._scene_maps_conv3d(raster)
+
+    def _scene_maps_conv3d(self, raster: torch.Tensor) -> torch.Tensor:
+        x = self.relu(self.conv3d(raster.float().mul_(1.0 / 255.0)))  # (B, C3, 1, H/2, W/2)
+        x = self.pool3d(x).squeeze(2)  # (B, C3, H/4, W/4)
+        return self.relu(self.conv2d(x))
+
+    def _scene_maps_folded(self, raster: torch.Tensor) -> torch.Tensor:
         conv = self.conv3d
-        if raster.device.type != "cpu":
-            x = self.relu(conv(raster.float().mul_(1.0 / 255.0)))  # (B, C3, 1, H/2, W/2)
-            x = self.pool3d(x).squeeze(2)  # (B, C3, H/4, W/4)
-            return self.relu(self.conv2d(x))
         b, m, d, h, w = raster.shape
         x = raster.reshape(b, m * d, h, w).contiguous(memory_format=torch.channels_last)
         weight = conv.weight.reshape(conv.out_channels, m * d, *conv.kernel_size[1:]) / 255.0
         x = F.conv2d(x.float(), weight, conv.bias, stride=conv.stride[1:], padding=conv.padding[1:])
-        x = F.avg_pool2d(self.relu(x), kernel_size=self.pool3d.kernel_size[1:])  # (B, C3, H/4, W/4)
+        pool = self.pool3d.kernel_size
+        pool_hw = pool[1:] if isinstance(pool, tuple) else (pool, pool)
+        x = F.avg_pool2d(self.relu(x), kernel_size=pool_hw)  # (B, C3, H/4, W/4)
         return self.relu(self.conv2d(x)).contiguous()  # (B, C2, H/4, W/4)
 
     def forward(self, raster: torch.Tensor, history: torch.Tensor) -> torch.Tensor:

@@ -61,7 +61,18 @@ def render_frame_png(
     graph = read_lane_graph(net_path)
     rasteriser = Rasteriser(graph, cfg)
     display = Rasteriser(graph, replace(cfg, anti_alias=True))  # exact (uninset) strips
-    frame = rasteriser.render(np.array([target]), **arrays, **lists)[0]
+    frame = rasteriser.render(
+        np.array([target]),
+        arrays["x_m"],
+        arrays["y_m"],
+        arrays["heading_rad"],
+        arrays["speed_mps"],
+        arrays["length_m"],
+        arrays["width_m"],
+        lists["lane_ids"],
+        arrays["lane_pos_m"],
+        lists["vclass"],
+    )[0]
     panel_h, panel_w = cfg.height_px * scale, cfg.width_px * scale
     lra = cv2.resize(frame[0], (panel_w, panel_h), interpolation=cv2.INTER_NEAREST)
     traffic = cv2.resize(frame[1], (panel_w, panel_h), interpolation=cv2.INTER_NEAREST)

@@ -154,7 +154,8 @@ def _trajectory(image, points_px, colour, radius: int, dashed: bool = False) -> 
 def _draw_lanes(canvas: np.ndarray, view: ViewConfig, scene: Scene, origin, heading) -> None:
     """Lane strips: the target's direction (lane chord within 90 deg of +y) white, else grey."""
     margin_m = 15.0
-    same, other = [], []
+    same: list[tuple[np.ndarray, int]] = []
+    other: list[tuple[np.ndarray, int]] = []
     for shape_xy_m, width_m in scene.lanes:
         ego = world_to_ego(shape_xy_m, origin, heading)
         inside = (
@@ -225,8 +226,12 @@ def _put(image, text: str, x: int, y: int, scale: float = 0.5, colour=HEADER_TEX
 
 def _legends(canvas: np.ndarray, view: ViewConfig, with_speed: bool) -> None:
     height, width = canvas.shape[:2]
-    rows = (("history", TARGET), ("true future", FUTURE), ("prediction", PREDICTION))
-    rows += (("constant velocity", CONSTANT_VELOCITY),)
+    rows = (
+        ("history", TARGET),
+        ("true future", FUTURE),
+        ("prediction", PREDICTION),
+        ("constant velocity", CONSTANT_VELOCITY),
+    )
     x0, y0 = 8, height - 10 - 18 * len(rows)
     cv2.rectangle(canvas, (x0 - 4, y0 - 14), (x0 + 150, height - 6), HEADER_BG, -1)
     for i, (name, colour) in enumerate(rows):
@@ -324,7 +329,7 @@ def raster_panel(
     img = np.zeros((h, w, 3), np.uint8)
     img[..., 0] = img[..., 1] = img[..., 2] = frame[0] // 3
     img[..., 2] = np.maximum(img[..., 2], frame[1])
-    img = cv2.resize(img, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)
+    img = np.asarray(cv2.resize(img, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST))
 
     def px(xy: np.ndarray) -> np.ndarray:
         uv = to_canvas_px(xy, metres_per_px / scale, (w / 2 * scale, h * scale))

@@ -51,7 +51,7 @@ def shipped_flows(
     flows = []
     for approach in scenario.approaches:
         leg = legs.get(approach.name)
-        if leg is None or leg.source_edge is None:
+        if leg is None or leg.source_edge is None or leg.in_edge is None:
             raise ConfigError(
                 f"{scenario.source}: approach.{approach.name}: no such leg into the junction "
                 f"(legs: {', '.join(sorted(legs))})"
@@ -65,8 +65,9 @@ def shipped_flows(
                     f"{scenario.source}: approach.{approach.name}.turns.{movement}: "
                     f"the network has no {movement} movement from leg {approach.name}"
                 )
-            sink = next(
-                (lg.sink_edge for lg in legs.values() if lg.exit_edge == exit_edge), exit_edge
+            sink = (
+                next((lg.sink_edge for lg in legs.values() if lg.exit_edge == exit_edge), None)
+                or exit_edge
             )
             flows.append(
                 Flow(

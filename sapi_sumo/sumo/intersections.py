@@ -1,10 +1,11 @@
 """The one definition of an intersection and its legs, on any network.
 
-A leg is a direction out of a junction, the way a driver counts the arms of a crossing:
-incoming and outgoing edges whose first 20 m point the same way (within 35 degrees) belong to
-one leg, so the two one-way edges of a road count once, also where a split carriageway
-brings them in at different points or a road is split into several edges. A junction with
-at least three legs is an intersection.
+A leg is a road out of a junction, the way a driver counts the arms of a crossing: an
+incoming and an outgoing edge belong to one leg when their first 20 m run the same way away
+from the junction (within 35 degrees) and lie on the same side of it (seen from the centre,
+within 60 degrees). So the two one-way edges of a road count once, also where a divided road
+brings its carriageways in on either side of a median, and a road split into several edges
+is followed to its end. A junction with at least three legs is an intersection.
 
     graph = read_lane_graph(net_path)
     for junction in find_intersections(graph):
@@ -22,7 +23,9 @@ import numpy as np
 from sapi_sumo.sumo.netreader import Edge, Junction, LaneGraph
 
 LEG_ANGLE_RAD = math.radians(35.0)
-"""Edges at a junction whose bearings differ by less than this belong to one leg."""
+"""An in and an out edge whose ways out of the junction differ by less than this may pair."""
+SIDE_ANGLE_RAD = math.radians(60.0)
+"""... if their bearings from the junction centre differ by less than this."""
 PROBE_M = 20.0
 """The bearing of an edge is taken this far along it from the junction."""
 
@@ -129,23 +132,46 @@ def _bearing(edge: Edge, junction: Junction, probe_m: float = PROBE_M) -> float:
     return math.atan2(float(py) - y0, float(px) - x0)
 
 
+def _outward(edge: Edge, junction: Junction, probe_m: float = PROBE_M) -> float:
+    """Angle (rad) of the edge's way away from the junction over its first `probe_m`."""
+    shape = edge.shape_xy_m
+    if edge.to_node == junction.junction_id:
+        shape = shape[::-1]
+    x0, y0 = shape[0]
+    walked = 0.0
+    px, py = shape[-1]
+    for (ax, ay), (bx, by) in zip(shape[:-1], shape[1:], strict=True):
+        seg = math.hypot(bx - ax, by - ay)
+        if walked + seg >= probe_m and seg > 0:
+            f = (probe_m - walked) / seg
+            px, py = ax + f * (bx - ax), ay + f * (by - ay)
+            break
+        walked += seg
+    return math.atan2(float(py) - float(y0), float(px) - float(x0))
+
+
 def _angle_diff(a: float, b: float) -> float:
     return abs((a - b + math.pi) % (2 * math.pi) - math.pi)
 
 
 def _group_legs(graph: LaneGraph, junction: Junction) -> list[dict]:
-    items = [("in", graph.edges[e], _bearing(graph.edges[e], junction)) for e in junction.incoming]
-    items += [
-        ("out", graph.edges[e], _bearing(graph.edges[e], junction)) for e in junction.outgoing
-    ]
+    items = []
+    for kind, ids in (("in", junction.incoming), ("out", junction.outgoing)):
+        for edge_id in ids:
+            edge = graph.edges[edge_id]
+            items.append((kind, edge, _bearing(edge, junction), _outward(edge, junction)))
     legs: list[dict] = []
-    for kind, edge, angle in sorted(items, key=lambda t: t[2]):
+    for kind, edge, bearing, outward in sorted(items, key=lambda t: t[2]):
         for leg in legs:
-            if _angle_diff(angle, leg["angle"]) < LEG_ANGLE_RAD and kind not in leg:
+            if (
+                kind not in leg
+                and _angle_diff(outward, leg["outward"]) < LEG_ANGLE_RAD
+                and _angle_diff(bearing, leg["angle"]) < SIDE_ANGLE_RAD
+            ):
                 leg[kind] = edge
                 break
         else:
-            legs.append({"angle": angle, kind: edge})
+            legs.append({"angle": bearing, "outward": outward, kind: edge})
     return legs
 
 

@@ -130,7 +130,7 @@ def _put_vertical_text(
     width, height, depth = text_size(text, scale, thickness)
     strip = np.full((height + depth + 4, width + 4, 3), 255, np.uint8)
     put_text(strip, text, 2, 2, scale=scale, thickness=thickness, va="top")
-    strip = cv2.rotate(strip, cv2.ROTATE_90_COUNTERCLOCKWISE)
+    strip = np.asarray(cv2.rotate(strip, cv2.ROTATE_90_COUNTERCLOCKWISE), np.uint8)
     top = max(0, min(image.shape[0] - strip.shape[0], y_center - strip.shape[0] // 2))
     strip = strip[: image.shape[0] - top, : image.shape[1] - x]
     region = image[top : top + strip.shape[0], x : x + strip.shape[1]]
@@ -297,7 +297,7 @@ def draw_marker(image: np.ndarray, center: np.ndarray, shape: str, size: int, co
         cv2.circle(image, (cx, cy), size, color, -1, cv2.LINE_AA)
         return
     if shape == "square":
-        offsets = [(-1, -1), (1, -1), (1, 1), (-1, 1)]
+        offsets: list[tuple[float, float]] = [(-1, -1), (1, -1), (1, 1), (-1, 1)]
         size = max(1, int(round(size * 0.85)))
     elif shape == "triangle":
         offsets = [(0, -1.15), (1.1, 0.8), (-1.1, 0.8)]
