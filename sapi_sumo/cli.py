@@ -20,6 +20,7 @@ from types import ModuleType
 
 from sapi_sumo.config import ConfigError, Terminated
 from sapi_sumo.io import user_os_error
+from sapi_sumo.progress import close_all
 
 # command name -> module of sapi_sumo.commands, in the order `--help` lists them
 COMMANDS = {
@@ -62,16 +63,8 @@ def _on_sigterm(_signum: int, _frame: object) -> None:
     raise Terminated("terminated (SIGTERM)")
 
 
-def _close_progress_bars() -> None:
-    """End every progress bar so that a message starts on its own line."""
-    from tqdm import tqdm
-
-    for bar in list(getattr(tqdm, "_instances", ())):
-        bar.close()
-
-
 def _fail(command: str, message: str) -> None:
-    _close_progress_bars()
+    close_all()
     print(f"sapi-sumo {command}: error: {message}", file=sys.stderr)
 
 
@@ -105,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         _fail(args.command, f"{where}{exc.strerror or exc}")  # a full disk, no permission, ...
         return 1
     except KeyboardInterrupt as exc:
-        _close_progress_bars()
+        close_all()
         what = str(exc) if str(exc) else "finished outputs are kept"
         kind = "terminated" if isinstance(exc, Terminated) else "interrupted"
         print(f"sapi-sumo {args.command}: {kind}: {what}", file=sys.stderr)

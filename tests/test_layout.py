@@ -13,7 +13,7 @@ from sapi_sumo.config import ConfigError, apply_overrides, load_profile, profile
 
 PACKAGE = Path(sapi_sumo.__file__).resolve().parent
 # Modules at the package root every room may use; they import no room themselves.
-SHARED = {"config", "io", "horizon", "parallel"}
+SHARED = {"config", "io", "horizon", "parallel", "progress"}
 # room -> rooms it may import (besides itself and SHARED). README "The pipeline" draws this.
 ALLOWED = {
     "commands": {"sumo", "scene", "data", "models", "learn", "report", "viz", "cli"},

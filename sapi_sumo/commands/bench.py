@@ -252,7 +252,6 @@ def measure_loader_ratio(
     from itertools import islice
 
     import torch
-    from tqdm import tqdm
 
     from sapi_sumo.config import ConfigError
     from sapi_sumo.data.manifest import open_dataset
@@ -260,6 +259,7 @@ def measure_loader_ratio(
     from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
     from sapi_sumo.learn.loss import huber_loss
     from sapi_sumo.models.registry import create_model
+    from sapi_sumo.progress import progress
 
     dataset, dev = open_dataset(data_dir), resolve_device(device)
     seed_everything(0)
@@ -282,7 +282,7 @@ def measure_loader_ratio(
         if dev.type == "cuda":
             torch.cuda.synchronize()
         started, count = time.perf_counter(), 0
-        for batch in tqdm(islice(iterator, batches), total=batches, desc="timing", leave=False):
+        for batch in progress(islice(iterator, batches), "timing", total=batches, leave=False):
             step_on(batch)
             count += 1
         if dev.type == "cuda":

@@ -58,11 +58,11 @@ def run_specs(scenarios, densities, runs, duration_s, out: Path):
 
 
 def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
 
     from sapi_sumo.config import Interrupted, Terminated
     from sapi_sumo.io import claim_folder
     from sapi_sumo.parallel import check_workers
+    from sapi_sumo.progress import progress
     from sapi_sumo.sumo.build import check_net_file, resolve_network
     from sapi_sumo.sumo.runner import TRACKS_FOLDER, run_many
     from sapi_sumo.sumo.scenario import generic_scenario, load_scenario, scenario_names
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     for network in sorted({s.scenario.network for s in specs}):
         resolve_network(network)  # a broken network fails before anything is written
     with claim_folder(args.out, TRACKS_FOLDER) as claim:
-        bar = tqdm(total=len(specs), desc="simulate", unit="run")
+        bar = progress(total=len(specs), desc="simulate", unit="run")
 
         def done(result):
             bar.update(1)

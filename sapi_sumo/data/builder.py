@@ -17,8 +17,6 @@ import logging
 import time
 from pathlib import Path
 
-from tqdm import tqdm
-
 from sapi_sumo.config import ConfigError, Interrupted, Terminated, to_dict
 from sapi_sumo.data.config import DatasetConfig
 from sapi_sumo.data.manifest import build_manifest
@@ -28,6 +26,7 @@ from sapi_sumo.data.schema import SPLITS
 from sapi_sumo.data.shards import shard_entry, trim, write_shard
 from sapi_sumo.io import FolderKind, atomic_write_json, claim_folder, read_json
 from sapi_sumo.parallel import check_workers, run_tasks
+from sapi_sumo.progress import progress
 from sapi_sumo.sumo.binaries import sumo_version
 from sapi_sumo.sumo.build import resolve_network
 from sapi_sumo.sumo.runner import RUN_FILES, run_simulation
@@ -94,7 +93,7 @@ def build_dataset(
         done = [t for t in tasks if t.shard_path.is_file()]
         todo = [t for t in tasks if not t.shard_path.is_file()]
         entries = [shard_entry(t, t.shard_path) for t in done]
-        bar = tqdm(total=len(tasks), initial=len(done), desc="dataset", unit="run")
+        bar = progress(total=len(tasks), initial=len(done), desc="dataset", unit="run")
         try:
             for _index, entry in run_tasks(build_shard, todo, workers):
                 entries.append(entry)

@@ -16,7 +16,6 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
-from tqdm import tqdm
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.manifest import DatasetInfo
@@ -33,6 +32,7 @@ from sapi_sumo.learn.metrics import (
 from sapi_sumo.learn.predict import BREAKDOWN_COLUMNS, predict_split
 from sapi_sumo.learn.run_folder import read_run_config
 from sapi_sumo.models.registry import model_title, paper_rank
+from sapi_sumo.progress import progress
 
 log = logging.getLogger(__name__)
 
@@ -113,7 +113,7 @@ def evaluate_runs(
     labels = _unique_labels(paths)
     entries: list[dict[str, Any]] = []
     all_preds: dict[str, dict[str, Any]] = {}
-    for path, label in zip(tqdm(paths, desc="evaluate", unit="model"), labels, strict=True):
+    for path, label in zip(progress(paths, "evaluate", unit="model"), labels, strict=True):
         preds = predict_split(path, dataset, split, dev, batch_size)
         if all_preds and not np.array_equal(
             next(iter(all_preds.values()))["sample_id"], preds["sample_id"]

@@ -14,7 +14,6 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 import torch
-from tqdm import tqdm
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.manifest import DatasetInfo, open_dataset
@@ -25,6 +24,7 @@ from sapi_sumo.learn.checkpoint import model_from_checkpoint
 from sapi_sumo.learn.device import resolve_device
 from sapi_sumo.learn.run_folder import read_run_config
 from sapi_sumo.models.baselines import extrapolate
+from sapi_sumo.progress import progress
 
 CHECKPOINT_NAME = "checkpoint_best.pt"
 
@@ -126,7 +126,7 @@ def predict_split(
     model_s, seen, warmed = 0.0, 0, False
     started = time.perf_counter()
     with torch.inference_mode():
-        for batch in tqdm(loader, desc=f"predict {run_dir.name}", leave=False, unit="batch"):
+        for batch in progress(loader, f"predict {run_dir.name}", leave=False, unit="batch"):
             if not warmed:  # first call: lazy allocations, kernel selection; not timed
                 model(batch["raster"][:8].to(dev), batch["history"][:8].to(dev))
                 warmed = True

@@ -22,7 +22,6 @@ from typing import Any, cast
 
 import torch
 from torch import nn
-from tqdm import tqdm
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.manifest import DatasetInfo, open_dataset
@@ -43,6 +42,7 @@ from sapi_sumo.learn.run_folder import (
 from sapi_sumo.learn.train_config import TrainConfig, lr_at
 from sapi_sumo.models.base import TrajectoryModel
 from sapi_sumo.models.registry import create_model
+from sapi_sumo.progress import progress
 
 log = logging.getLogger(__name__)
 
@@ -147,47 +147,47 @@ def _fit(
     def validate() -> dict[str, float]:
         return _validate(dataset, model, config, device)
 
-    def checkpoint(name: str, progress: Progress, with_optimizer: bool) -> None:
+    def checkpoint(name: str, state: Progress, with_optimizer: bool) -> None:
         _save(run_dir / name, model, optimizer if with_optimizer else None, scaler, config,
-              total_steps, resolved, progress)  # fmt: skip
+              total_steps, resolved, state)  # fmt: skip
 
     if resume:
-        progress, rows = _resume(run_dir, dataset, model, optimizer, scaler, config)
+        state, rows = _resume(run_dir, dataset, model, optimizer, scaler, config)
     else:
-        progress, rows = Progress(), [_row(0, 0, 0.0, math.nan, 0.0, validate())]
+        state, rows = Progress(), [_row(0, 0, 0.0, math.nan, 0.0, validate())]
         write_metrics(run_dir, rows)
         log.info("epoch 0 (untrained): val loss %.3f, ADE 6 s %.3f m",
                  rows[0]["val_loss"], rows[0]["val_ade_6s"])  # fmt: skip
-    while not progress.finished and progress.epoch < config.epochs:
-        progress.epoch += 1
-        epoch = progress.epoch
+    while not state.finished and state.epoch < config.epochs:
+        state.epoch += 1
+        epoch = state.epoch
         stream.set_epoch(epoch)
         started = time.perf_counter()
         count = min(batches, len(stream))
-        bar = tqdm(islice(train_loader, count), total=count, leave=False, dynamic_ncols=True,
-                   desc=f"epoch {epoch}/{config.epochs}")  # fmt: skip
-        progress.step, train_loss, lr = train_epoch(
-            model, bar, optimizer, scaler, config, step=progress.step, total_steps=total_steps
+        bar = progress(islice(train_loader, count), f"epoch {epoch}/{config.epochs}",
+                       total=count, unit="batch", leave=False)  # fmt: skip
+        state.step, train_loss, lr = train_epoch(
+            model, bar, optimizer, scaler, config, step=state.step, total_steps=total_steps
         )
         evaluated = epoch % config.eval_every_epochs == 0 or epoch == config.epochs
         val = validate() if evaluated else {}
-        rows.append(_row(epoch, progress.step, lr, train_loss, time.perf_counter() - started, val))
+        rows.append(_row(epoch, state.step, lr, train_loss, time.perf_counter() - started, val))
         _log_epoch(rows[-1], config.epochs)
-        if evaluated and val["val_ade_6s"] < progress.best_ade:
-            progress.best_ade, progress.best_epoch = val["val_ade_6s"], epoch
-            checkpoint("checkpoint_best.pt", progress, with_optimizer=False)
+        if evaluated and val["val_ade_6s"] < state.best_ade:
+            state.best_ade, state.best_epoch = val["val_ade_6s"], epoch
+            checkpoint("checkpoint_best.pt", state, with_optimizer=False)
         patience = config.early_stopping_patience
-        progress.early_stopped = bool(patience) and epoch - progress.best_epoch >= patience
-        progress.finished = progress.early_stopped or epoch >= config.epochs
-        checkpoint("checkpoint_last.pt", progress, with_optimizer=True)
+        state.early_stopped = bool(patience) and epoch - state.best_epoch >= patience
+        state.finished = state.early_stopped or epoch >= config.epochs
+        checkpoint("checkpoint_last.pt", state, with_optimizer=True)
         write_metrics(run_dir, rows)
         write_curves(run_dir, rows)
-        if progress.early_stopped:
+        if state.early_stopped:
             log.info("early stop: no better val ADE for %d epochs (best %.3f m at epoch %d)",
-                     epoch - progress.best_epoch, progress.best_ade, progress.best_epoch)  # fmt: skip
+                     epoch - state.best_epoch, state.best_ade, state.best_epoch)  # fmt: skip
         if stop_after_epoch is not None and epoch >= stop_after_epoch:
             break
-    return _summary(run_dir, str(model.config["name"]), progress)
+    return _summary(run_dir, str(model.config["name"]), state)
 
 
 def train_epoch(
@@ -224,7 +224,7 @@ def train_epoch(
         scaler.update()
         step += 1
         loss_sum, count = loss_sum + loss.item(), count + 1
-        if hasattr(batches, "set_postfix"):  # a tqdm bar
+        if hasattr(batches, "set_postfix"):  # a progress bar
             batches.set_postfix(loss=f"{loss_sum / count:.3f}", lr=f"{lr:.2e}")
     return step, loss_sum / max(count, 1), lr
 
@@ -246,7 +246,7 @@ def _validate(
     dataset: DatasetInfo, model: nn.Module, config: TrainConfig, device: torch.device
 ) -> dict[str, float]:
     loader = make_loader(dataset, "val", config.batch_size, shuffle=False, workers=config.workers)
-    batches = tqdm(loader, desc="validate", leave=False)
+    batches = progress(loader, "validate", unit="batch", leave=False)
     metrics = evaluate_batches(model, batches, device, config.huber_delta_m)
     return {f"val_{k}": v for k, v in metrics.items()}
 
@@ -283,22 +283,22 @@ def _save(
     config: TrainConfig,
     total_steps: int,
     resolved: dict[str, Any],
-    progress: Progress,
+    state: Progress,
 ) -> None:
     save_checkpoint(
         path,
         model=model,
         optimizer=optimizer,
         scheduler_state={"kind": config.lr_schedule, "total_steps": total_steps},
-        step=progress.step,
-        epoch=progress.epoch,
+        step=state.step,
+        epoch=state.epoch,
         config=resolved,
-        best_metric=progress.best_ade,
+        best_metric=state.best_ade,
         rng=capture_rng(),
         extra={
-            "best_epoch": progress.best_epoch,
-            "finished": progress.finished,
-            "early_stopped": progress.early_stopped,
+            "best_epoch": state.best_epoch,
+            "finished": state.finished,
+            "early_stopped": state.early_stopped,
             "scaler": scaler.state_dict() if scaler.is_enabled() else {},
         },
     )
@@ -306,24 +306,24 @@ def _save(
 
 def _resume(run_dir, dataset, model, optimizer, scaler, config) -> tuple[Progress, list[dict]]:
     """Model, optimiser, scaler and RNG as the last checkpoint left them."""
-    state = load_checkpoint(
+    saved = load_checkpoint(
         run_dir / "checkpoint_last.pt",
         expected_model=str(model.config["name"]),
         expected_raster_shape=dataset.raster_shape,
     )
-    model.load_state_dict(state["model"])
-    optimizer.load_state_dict(state["optimizer"])
-    scaler.load_state_dict(state["extra"].get("scaler") or scaler.state_dict())
-    restore_rng(state["rng"])
-    extra = state["extra"]
-    progress = Progress(state["step"], state["epoch"], state["best_metric"], extra["best_epoch"])
-    progress.early_stopped = bool(extra.get("early_stopped"))
-    progress.finished = bool(extra["finished"]) and (
-        progress.early_stopped or progress.epoch >= config.epochs
+    model.load_state_dict(saved["model"])
+    optimizer.load_state_dict(saved["optimizer"])
+    scaler.load_state_dict(saved["extra"].get("scaler") or scaler.state_dict())
+    restore_rng(saved["rng"])
+    extra = saved["extra"]
+    state = Progress(saved["step"], saved["epoch"], saved["best_metric"], extra["best_epoch"])
+    state.early_stopped = bool(extra.get("early_stopped"))
+    state.finished = bool(extra["finished"]) and (
+        state.early_stopped or state.epoch >= config.epochs
     )
-    rows = [r for r in read_metrics(run_dir) if r["epoch"] <= progress.epoch]
-    log.info("resuming %s at epoch %d, step %d", run_dir, progress.epoch, progress.step)
-    return progress, rows
+    rows = [r for r in read_metrics(run_dir) if r["epoch"] <= state.epoch]
+    log.info("resuming %s at epoch %d, step %d", run_dir, state.epoch, state.step)
+    return state, rows
 
 
 def _write_untrained_run(dataset, run_dir, model, config, device, resolved) -> dict[str, Any]:
@@ -332,23 +332,23 @@ def _write_untrained_run(dataset, run_dir, model, config, device, resolved) -> d
     row = _row(0, 0, 0.0, math.nan, 0.0, _validate(dataset, model, config, device))
     write_metrics(run_dir, [row])
     write_curves(run_dir, [row])
-    progress = Progress(best_ade=row["val_ade_6s"], finished=True)
+    state = Progress(best_ade=row["val_ade_6s"], finished=True)
     scaler = torch.amp.GradScaler("cpu", enabled=False)
     for name in ("checkpoint_last.pt", "checkpoint_best.pt"):
-        _save(run_dir / name, model, None, scaler, config, 0, resolved, progress)
+        _save(run_dir / name, model, None, scaler, config, 0, resolved, state)
     log.info("%s needs no training: val ADE 6 s %.3f m", model.config["name"], row["val_ade_6s"])
-    return _summary(run_dir, str(model.config["name"]), progress)
+    return _summary(run_dir, str(model.config["name"]), state)
 
 
-def _summary(run_dir: Path, model: str, progress: Progress, skipped: bool = False) -> dict:
+def _summary(run_dir: Path, model: str, state: Progress, skipped: bool = False) -> dict:
     return {
         "run_dir": str(run_dir),
         "model": model,
-        "epochs_done": progress.epoch,
-        "step": progress.step,
-        "best_epoch": progress.best_epoch,
-        "best_val_ade_6s": progress.best_ade,
-        "finished": progress.finished,
+        "epochs_done": state.epoch,
+        "step": state.step,
+        "best_epoch": state.best_epoch,
+        "best_val_ade_6s": state.best_ade,
+        "finished": state.finished,
         "skipped": skipped,
     }
 

@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.manifest import DatasetInfo, open_dataset
@@ -43,6 +42,7 @@ from sapi_sumo.io import (
 )
 from sapi_sumo.learn.evaluate import evaluate_runs
 from sapi_sumo.learn.predict import constant_velocity_xy
+from sapi_sumo.progress import progress
 from sapi_sumo.report.examples import load_scene, pick_examples
 from sapi_sumo.report.tables import PAPER_TABLE_I, json_safe, markdown_table, results_markdown
 from sapi_sumo.scene.render_sample import render_scenario
@@ -107,7 +107,7 @@ def _write_renders(
 ) -> dict[str, dict[str, Any]]:
     examples = pick_examples(preds, future_xy_m=preds["gt"])
     written = {}
-    for kind, index in tqdm(examples.items(), desc="renders", leave=False):
+    for kind, index in progress(examples.items(), "renders", leave=False):
         run_id, time_s = str(preds["run_id"][index]), float(preds["time_s"][index])
         scene = load_scene(dataset.root, run_id, time_s)
         raster = read_sample_raster(dataset, split, index) if scene is None else None
