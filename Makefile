@@ -6,6 +6,8 @@ VENV        ?= .venv
 PY          := $(VENV)/bin/python
 # A CPU build of torch is the default; override for a GPU machine, e.g. TORCH_SPEC=torch.
 TORCH_SPEC  ?= torch==2.13.0
+# The Argoverse 2 API, only for the export's tests; installed without its dependencies.
+AV2_SPEC    ?= av2==0.3.6
 
 SCENARIO ?= all
 DENSITY  ?=
@@ -33,7 +35,8 @@ $(VENV)/.installed: pyproject.toml
 	$(PYTHON_BOOT) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "$(TORCH_SPEC)"
-	$(PY) -m pip install --quiet -e ".[dev]"
+	$(PY) -m pip install --quiet -e ".[dev,cluster,export,av2]"
+	$(PY) -m pip install --quiet --no-deps "$(AV2_SPEC)"
 	touch $@
 
 networks: setup
