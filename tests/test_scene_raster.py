@@ -195,3 +195,16 @@ def test_batch_matches_single_targets(four_leg):
 def test_bad_config_rejected():
     with pytest.raises(ValueError, match="size_mode"):
         RasterConfig(size_mode="volume")
+
+
+def test_a_bus_sits_on_its_own_lra(straight):
+    """SUMO's lane position is the front bumper: c1 starts at the rear, one length behind,
+    so even a 12 m bus has LRA under the bottom rows of its frame (its centre)."""
+    lane_y_m = straight.lanes["A_B_0"].shape_xy_m[0, 1]
+    bus = dict(length=[12.0], width=[2.55], pos=[106.0], vclass=["bus"])
+    frame = render(Rasteriser(straight), [0], [100.0], [lane_y_m], [0.0], **bus)[0]
+    middle = CFG.width_px // 2
+    assert frame[0, -1, middle] == 255 and frame[0, -1, middle - 1] == 255
+    fixed = Rasteriser(straight, RasterConfig(behind_m=5.0))  # the old 5 m behind the bumper
+    old = render(fixed, [0], [100.0], [lane_y_m], [0.0], **bus)[0]
+    assert old[0, -1, middle] == 0  # the bus's centre was off its own LRA

@@ -2,8 +2,11 @@
 
 LRA (SAPI paper, Sec. III): C = c1 + c2 + c3 + c4 for a vehicle on lane `lane_id` at lane
 position `lane_pos_m` (SUMO's position along the lane, metres, 0..lane length):
-- c1: the current lane from `behind_m` behind the position (so the vehicle sits on its LRA)
-  to `d_m` ahead of it, or to the lane's end;
+- c1: the current lane from `behind_m` behind the position (the rasteriser passes the
+  vehicle's length: SUMO's position is the front bumper, so c1 starts at the rear and the
+  whole vehicle sits on its LRA; a rear still on the previous lane is cut at this lane's
+  start, since which lane the vehicle came from is not the current lane's business) to `d_m`
+  ahead of it, or to the lane's end;
 - c2: lanes reached forward along successors (connection `via` lanes, then their targets)
   within `d_m` of the position, counting SUMO lane lengths; only lanes that allow the vClass;
   the last lane of each path is cut at exactly `d_m`;
@@ -25,7 +28,7 @@ import numpy as np
 
 from sapi_sumo.sumo.netreader import Lane, LaneGraph
 
-BEHIND_M = 5.0  # c1/c3 start this far behind the position: half of a long vehicle
+BEHIND_M = 5.0  # c1/c3 start this far behind the position when no vehicle length is given
 Segment = tuple[str, float, float]  # (lane_id, s_start_m, s_end_m) in SUMO lane positions
 
 

@@ -50,8 +50,10 @@ class RasterConfig:
 
     Default 96 x 48 px at 1.2 m/px covers 115.2 m ahead of the target and +-28.8 m sideways:
     more than the LRA's d = 100 m ahead, so the LRA's far end (which a test measures) is in
-    view. behind_m: how far behind the lane position c1/c3 start. lra_pos_step_m: lane
-    positions are quantised to this step for the LRA (and its cache).
+    view. behind_m: how far behind the lane position (SUMO's, the front bumper) c1/c3 start;
+    None (the default) = the target's own length, so its LRA starts at its rear and the
+    whole vehicle sits on it (a 12 m bus as much as a car). lra_pos_step_m: lane positions
+    (and lengths) are quantised to this step for the LRA and its cache.
     """
 
     height_px: int = 96
@@ -60,7 +62,7 @@ class RasterConfig:
     d_m: float = 100.0
     anti_alias: bool = False
     size_mode: str = "area"
-    behind_m: float = BEHIND_M
+    behind_m: float | None = None
     lra_pos_step_m: float = 0.5
 
     def __post_init__(self) -> None:
@@ -130,29 +132,39 @@ class Rasteriser:
             lane_id: segment_polygon(lane, 0.0, lane.length_m, self.inset_m)
             for lane_id, lane in graph.lanes.items()
         }
-        self._lra_cache: dict[tuple[str, int, str], LraPolygons] = {}
+        self._lra_cache: dict[tuple[str, int, str, int], LraPolygons] = {}
 
-    def lra_polygons(self, lane_id: str, lane_pos_m: float, vclass: str) -> LraPolygons:
-        """LRA strips in world metres: all vertices (M, 2) and each polygon's (start, end) rows."""
+    def lra_polygons(
+        self, lane_id: str, lane_pos_m: float, vclass: str, length_m: float = BEHIND_M
+    ) -> LraPolygons:
+        """LRA strips in world metres: all vertices (M, 2) and each polygon's (start, end) rows.
+
+        length_m: the target's length; c1 starts that far behind its front bumper (unless the
+        config fixes `behind_m`).
+        """
         step = self.config.lra_pos_step_m
         pos_q = int(round(float(lane_pos_m) / step))
-        key = (lane_id, pos_q, vclass)
+        behind = self.config.behind_m if self.config.behind_m is not None else float(length_m)
+        behind_q = int(round(behind / step))
+        key = (lane_id, pos_q, vclass, behind_q)
         if self.cache_lra:
             hit = self._lra_cache.get(key)
             if hit is not None:
                 return hit
-        result = self._compute_lra(lane_id, pos_q * step, vclass)
+        result = self._compute_lra(lane_id, pos_q * step, vclass, behind_q * step)
         if self.cache_lra:
             if len(self._lra_cache) >= self.max_cache_entries:
                 self._lra_cache.clear()
             self._lra_cache[key] = result
         return result
 
-    def _compute_lra(self, lane_id: str, lane_pos_m: float, vclass: str) -> LraPolygons:
+    def _compute_lra(
+        self, lane_id: str, lane_pos_m: float, vclass: str, behind_m: float
+    ) -> LraPolygons:
         cfg = self.config
         polygons = []
         for seg_lane, s0, s1 in reachable_segments(
-            self.graph, lane_id, lane_pos_m, vclass, cfg.d_m, cfg.behind_m
+            self.graph, lane_id, lane_pos_m, vclass, cfg.d_m, behind_m
         ):
             lane = self.graph.lanes[seg_lane]
             if s0 <= 0.0 and s1 >= lane.length_m:
@@ -194,13 +206,16 @@ class Rasteriser:
         if len(targets) == 0:
             return out
         affine = world_to_pixel_affine(np.stack([x, y], axis=1)[targets], heading[targets], cfg)
-        self._draw_lra(out, affine, targets, lane_ids, lane_pos_m, vclass)
+        self._draw_lra(out, affine, targets, lane_ids, lane_pos_m, vclass, length_m)
         self._draw_traffic(out, affine, targets, x, y, heading, speed_mps, length_m, width_m)
         return out
 
-    def _draw_lra(self, out, affine, targets, lane_ids, lane_pos_m, vclass) -> None:
+    def _draw_lra(self, out, affine, targets, lane_ids, lane_pos_m, vclass, length_m) -> None:
         """Channel 0 of every frame; all targets' vertices mapped to pixels in one pass."""
-        lra = [self.lra_polygons(lane_ids[t], lane_pos_m[t], vclass[t]) for t in targets.tolist()]
+        lra = [
+            self.lra_polygons(lane_ids[t], lane_pos_m[t], vclass[t], length_m[t])
+            for t in targets.tolist()
+        ]
         counts = [len(verts) for verts, _ in lra]
         if not sum(counts):
             return

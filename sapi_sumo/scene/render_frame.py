@@ -123,7 +123,10 @@ def _world_view(
         if len(strip) >= 3 and np.abs(strip - centre).min(axis=0).max() < 2 * half_extent_m:
             cv2.fillPoly(view, [to_px(strip)], _GREY, cv2.LINE_AA, 4)
     verts, bounds = rasteriser.lra_polygons(
-        lists["lane_ids"][target], arrays["lane_pos_m"][target], lists["vclass"][target]
+        lists["lane_ids"][target],
+        arrays["lane_pos_m"][target],
+        lists["vclass"][target],
+        arrays["length_m"][target],
     )
     for start, end in bounds:
         cv2.fillPoly(view, [to_px(verts[start:end])], _GREEN, cv2.LINE_AA, 4)
