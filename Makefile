@@ -27,7 +27,7 @@ scenario_args = $(if $(NET),--net $(NET),$(foreach s,$(subst $(comma), ,$(SCENAR
 worker_args   = $(if $(WORKERS),--workers $(WORKERS))
 overwrite_arg = $(if $(OVERWRITE),--overwrite)
 
-.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval demo test lint bench clean
+.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval table demo test lint bench clean
 
 setup: $(VENV)/.installed
 
@@ -78,6 +78,10 @@ lint: setup
 	$(PY) -m ruff check sapi_sumo tests
 	$(PY) -m ruff format --check sapi_sumo tests
 	$(PY) -m mypy
+
+# Table I over several seeds with a learning-rate sweep per model (hours on a 2-core CPU).
+table: setup
+	$(PY) -m sapi_sumo table --profile $(PROFILE) --data $(DATA)
 
 bench: setup
 	$(PY) -m sapi_sumo bench

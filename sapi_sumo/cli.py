@@ -34,6 +34,7 @@ COMMANDS = {
     "train-all": "train_all",
     "model-summary": "model_summary",
     "eval": "evaluate",
+    "table": "table",
     "bench": "bench",
     "clean": "clean",
 }

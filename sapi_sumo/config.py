@@ -95,7 +95,7 @@ def load_profile(name_or_path: str | Path, overrides: list[str] | tuple[str, ...
     return data
 
 
-PROFILE_SECTIONS = ("dataset", "train", "model", "per_model")
+PROFILE_SECTIONS = ("dataset", "train", "model", "per_model", "table")
 
 
 def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...], source: str) -> dict:

@@ -1,0 +1,321 @@
+"""`sapi-sumo table` (`make table PROFILE=...`): Table I over several seeds, in one command.
+
+For the profile's dataset (built if missing), every registered model (or the named ones):
+1. a small learning-rate sweep (`[table] lrs`, one seed, `sweep_epochs` epochs each), the lr
+   with the best validation 6 s ADE kept;
+2. one run per seed at that lr, trained until early stopping (`patience`) or `epochs`;
+3. every seed's run evaluated on the test split, predictions saved;
+4. results/table1-<profile>.json and .md (report/table1.py): every column as mean ± std over
+   seeds, paired comparisons against SAPI, breakdowns, samples seen, wall time, versions and
+   the exact commands that reproduce each run.
+
+Runs live in runs/table-<profile>/<model>/{sweep-lr<lr>,seed<k>}; a finished run is kept, so
+a killed `make table` continues where it stopped. The thread count is fixed (`num_threads`):
+floating-point sums depend on it, and a training run amplifies such differences (README).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sapi_sumo.commands.options import PROFILE_HELP
+from sapi_sumo.config import dataclass_from_table, replace, require
+from sapi_sumo.io import FolderKind, atomic_write_json, atomic_write_text, claim_folder
+
+HELP = "train every model with a learning-rate sweep and several seeds; write Table I"
+TAKES_OVERRIDES = True
+log = logging.getLogger(__name__)
+
+RESULTS_FOLDER = FolderKind("results", ("table1-*.md", "table1-*.json"))
+TABLE_RUNS_FOLDER = FolderKind("table-runs", ("*/*/*", "*/*", "predictions/*.npz"))
+
+
+@dataclass(frozen=True)
+class TableConfig:
+    """The `[table]` section of a profile."""
+
+    seeds: tuple[int, ...] = (1, 2, 3)
+    lrs: tuple[float, ...] = (0.0003, 0.001, 0.003)
+    sweep_seed: int = 1
+    sweep_epochs: int = 3
+    epochs: int = 30
+    patience: int = 4
+    num_threads: int = 2
+    n_boot: int = 2000
+    # model -> {"epochs", "sweep_epochs", "max_train_batches_per_epoch", "lrs", "note"}
+    per_model: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        require(
+            bool(self.seeds) and len(set(self.seeds)) == len(self.seeds),
+            "seeds",
+            list(self.seeds),
+            "must be distinct integers",
+        )
+        require(
+            bool(self.lrs) and all(lr > 0 for lr in self.lrs),
+            "lrs",
+            list(self.lrs),
+            "must be positive",
+        )
+        for key in ("sweep_epochs", "epochs", "num_threads", "n_boot"):
+            require(getattr(self, key) >= 1, key, getattr(self, key), "must be >= 1")
+        require(self.patience >= 0, "patience", self.patience, "must be >= 0")
+        allowed = {"epochs", "sweep_epochs", "max_train_batches_per_epoch", "lrs", "note"}
+        for model, table in self.per_model.items():
+            unknown = set(table) - allowed
+            require(
+                not unknown,
+                f"per_model.{model}",
+                sorted(unknown),
+                f"unknown keys (allowed: {sorted(allowed)})",
+            )
+
+    def budget(self, model: str) -> dict[str, Any]:
+        extra = self.per_model.get(model, {})
+        return {
+            "epochs": int(extra.get("epochs", self.epochs)),
+            "sweep_epochs": int(extra.get("sweep_epochs", self.sweep_epochs)),
+            "max_train_batches_per_epoch": int(extra.get("max_train_batches_per_epoch", 0)),
+            "lrs": tuple(extra.get("lrs", self.lrs)),
+            "note": str(extra.get("note", "")),
+        }
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("models", nargs="*", help="model names (default: every registered model)")
+    p.add_argument("--profile", default="default", help=PROFILE_HELP)
+    p.add_argument("--data", type=Path, default=None, help="dataset folder [data/<profile>]")
+    p.add_argument("--runs-root", type=Path, default=None, help="[runs/table-<profile>]")
+    p.add_argument("--out", type=Path, default=Path("results"), help="results folder [results]")
+    p.add_argument("--device", default="cpu", help="cpu | cuda[:n] | auto [cpu]")
+    p.add_argument("--workers", type=int, default=None, help="dataset build workers")
+    p.epilog = "Any profile key can be overridden: --table.seeds=[1,2] --table.epochs=5"
+
+
+def table_config(profile: dict) -> TableConfig:
+    table = dict(profile.get("table") or {})
+    return dataclass_from_table(TableConfig, table, profile.get("_source", "profile"), "table")
+
+
+def run(args: argparse.Namespace) -> int:
+    from sapi_sumo.config import load_profile
+    from sapi_sumo.data.builder import build_dataset
+    from sapi_sumo.data.config import dataset_config
+    from sapi_sumo.data.manifest import open_dataset
+    from sapi_sumo.models.registry import model_names, model_spec
+
+    profile = load_profile(args.profile, args.overrides)
+    config = table_config(profile)
+    names = args.models or model_names()
+    for name in names:
+        model_spec(name)
+    name = Path(args.profile).stem
+    data = args.data or Path("data") / name
+    root = args.runs_root or Path("runs") / f"table-{name}"
+    if not (data / "manifest.json").is_file():
+        build_dataset(
+            dataset_config(profile), data, workers=args.workers, profile=str(args.profile)
+        )
+    dataset = open_dataset(data)
+    started = time.perf_counter()
+    load_before = os.getloadavg()
+    with claim_folder(root, TABLE_RUNS_FOLDER):
+        runs, costs = {}, {}
+        for model in names:
+            runs[model], costs[model] = _model_runs(args, profile, config, dataset, root, model)
+        table = _table(runs, costs, config, dataset)
+    table["meta"] = _meta(
+        args, profile, config, dataset, time.perf_counter() - started, load_before
+    )
+    from sapi_sumo.report.table1 import table_markdown
+
+    with claim_folder(args.out, RESULTS_FOLDER):
+        atomic_write_json(args.out / f"table1-{name}.json", _json_safe(table))
+        atomic_write_text(args.out / f"table1-{name}.md", _heading(table) + table_markdown(table))
+    print(table_markdown(table))
+    print(f"table: {args.out / f'table1-{name}.md'}")
+    return 0
+
+
+def _model_runs(args, profile, config: TableConfig, dataset, root: Path, model: str):
+    """Sweep (trainable models), seeds, test predictions: ([preds per seed], cost)."""
+    from sapi_sumo.models.registry import create_model
+
+    budget = config.budget(model)
+    trains = create_model(model).requires_training
+    cost: dict[str, Any] = {
+        "budget": {k: list(v) if isinstance(v, tuple) else v for k, v in budget.items()}
+    }
+    commands = []
+    best_lr = None
+    t0 = time.perf_counter()
+    if trains and len(budget["lrs"]) > 1:
+        sweep = {}
+        for lr in budget["lrs"]:
+            run_dir = root / model / f"sweep-lr{lr:g}"
+            summary, command = _train(args, profile, config, model, run_dir, lr=lr, seed=config.sweep_seed,
+                                      epochs=budget["sweep_epochs"], patience=0, max_batches=budget["max_train_batches_per_epoch"])  # fmt: skip
+            sweep[f"{lr:g}"] = summary["best_val_ade_6s"]
+            commands.append(command)
+        best_lr = float(min(sweep, key=lambda k: sweep[k]))
+        cost["sweep_val_ade_6s"] = sweep
+    elif trains:
+        best_lr = float(budget["lrs"][0])
+    cost["sweep_s"] = time.perf_counter() - t0
+    preds_per_seed, seconds, seen = [], [], []
+    seeds = config.seeds if trains else config.seeds[:1]
+    for seed in seeds:
+        run_dir = root / model / f"seed{seed}"
+        summary, command = _train(args, profile, config, model, run_dir, lr=best_lr, seed=seed,
+                                  epochs=budget["epochs"], patience=config.patience, max_batches=budget["max_train_batches_per_epoch"])  # fmt: skip
+        seconds.append(_run_seconds(run_dir))  # training + validation, also of a resumed run
+        seen.append(summary["step"] * _batch_size(profile, model))
+        commands.append(command)
+        preds_per_seed.append(_predictions(args, root, model, seed, run_dir, dataset))
+    cost.update(
+        lr=best_lr, seconds_per_seed=seconds, samples_seen=float(np.mean(seen)), commands=commands
+    )
+    if budget["note"]:
+        cost["budget_cut"] = budget["note"]
+    return preds_per_seed, cost
+
+
+def _train(
+    args, profile, config: TableConfig, model, run_dir, *, lr, seed, epochs, patience, max_batches
+):
+    from sapi_sumo.commands.train import model_settings
+    from sapi_sumo.learn.train import train
+
+    targs = argparse.Namespace(
+        profile=args.profile, overrides=args.overrides, device=args.device, epochs=None
+    )
+    _profile, train_config, model_kwargs = model_settings(targs, model)
+    changes: dict[str, Any] = dict(seed=seed, epochs=epochs, early_stopping_patience=patience,
+                                   num_threads=config.num_threads, device=args.device)  # fmt: skip
+    if lr is not None:
+        changes["lr"] = lr
+    if max_batches:
+        changes["max_train_batches_per_epoch"] = max_batches
+    train_config = replace(train_config, **changes)
+    command = (
+        f"sapi-sumo train --model {model} --profile {args.profile} --data {args.data or 'data/' + Path(args.profile).stem} "
+        f"--run {run_dir} "
+        + " ".join(f"--train.{k}={v}" for k, v in changes.items() if k != "device")
+    )
+    summary = train(_data(args), run_dir, model, train_config, model_kwargs=model_kwargs, resume=True,
+                    profile_source=profile.get("_source"))  # fmt: skip
+    return summary, command
+
+
+def _data(args) -> Path:
+    return args.data or Path("data") / Path(args.profile).stem
+
+
+def _batch_size(profile, model: str) -> int:
+    train = {**profile.get("train", {}), **profile.get("per_model", {}).get(model, {})}
+    return int(train.get("batch_size", 64))
+
+
+def _run_seconds(run_dir: Path) -> float:
+    from sapi_sumo.learn.run_folder import read_metrics
+
+    return float(sum(r["seconds"] for r in read_metrics(run_dir) if np.isfinite(r["seconds"])))
+
+
+def _predictions(args, root: Path, model: str, seed: int, run_dir: Path, dataset) -> dict:
+    """Test predictions of one run (computed once, kept as predictions/<model>-seed<k>.npz)."""
+    from sapi_sumo.learn.predict import META_COLUMNS, predict_split
+
+    path = root / "predictions" / f"{model}-seed{seed}.npz"
+    if path.is_file():
+        with np.load(path, allow_pickle=False) as saved:
+            preds = {k: saved[k] for k in saved.files}
+    else:
+        preds = predict_split(run_dir, dataset, "test", device=args.device)
+        keep = ("pred", "gt", "history", *META_COLUMNS)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        from sapi_sumo.io import atomic_write
+
+        atomic_write(path, lambda tmp: np.savez_compressed(tmp, **{k: preds[k] for k in keep}))
+    preds["seed"] = seed
+    return preds
+
+
+def _table(runs, costs, config: TableConfig, dataset) -> dict:
+    from sapi_sumo.report.table1 import build_table
+
+    leader = leader_within_30m(dataset, "test")
+    return build_table(runs, costs, leader=leader, n_boot=config.n_boot)
+
+
+def leader_within_30m(
+    dataset, split: str, ahead_m: float = 30.0, half_width_m: float = 1.75
+) -> np.ndarray:
+    """(N,) True where the last history frame's traffic channel has a vehicle in the target's
+    lane corridor (+-half_width_m) within `ahead_m` ahead: what SAPI could see of a leader."""
+    from sapi_sumo.data.stream import make_loader
+
+    h, w = dataset.raster_hw
+    res = dataset.metres_per_px
+    rows = slice(max(0, int(round(h - ahead_m / res))), h)
+    cols = slice(int(round(w / 2 - half_width_m / res)), int(round(w / 2 + half_width_m / res)))
+    out = np.zeros(dataset.split_rows(split), bool)
+    for batch in make_loader(dataset, split, 512, shuffle=False):
+        traffic = batch["raster"][:, -1, 1, rows, cols].numpy()
+        out[batch["index"].numpy()] = traffic.reshape(len(traffic), -1).max(axis=1) > 0
+    return out
+
+
+def _meta(args, profile, config, dataset, wall_s: float, load_before) -> dict:
+    import platform
+
+    import torch
+
+    import sapi_sumo
+    from sapi_sumo.sumo.binaries import sumo_version
+
+    return {
+        "profile": str(args.profile),
+        "dataset": dataset.describe(),
+        "table_config": json.loads(json.dumps(config.__dict__, default=list)),
+        "command": f"sapi-sumo table --profile {args.profile}",
+        "wall_s": wall_s,
+        "load_average_at_start": list(load_before),
+        "load_average_at_end": list(os.getloadavg()),
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        "versions": {
+            "sapi_sumo": sapi_sumo.__version__,
+            "torch": torch.__version__,
+            "sumo": sumo_version(),
+            "numpy": np.__version__,
+        },
+    }
+
+
+def _heading(table: dict) -> str:
+    meta = table["meta"]
+    return (
+        f"# Table I on `{meta['dataset']['name']}` ({meta['profile']} profile)\n\n"
+        f"Made by `{meta['command']}` in {meta['wall_s'] / 3600:.1f} h on {meta['machine']['cpus']} CPU cores "
+        f"(load average {meta['load_average_at_start'][0]:.1f} at the start); torch {meta['versions']['torch']}, "
+        f"SUMO {meta['versions']['sumo']}. Every run's command is in the JSON next to this file.\n\n"
+    )
+
+
+def _json_safe(obj: Any) -> Any:
+    from sapi_sumo.report.tables import json_safe
+
+    return json_safe(obj)
+
+
+__all__ = ["TableConfig", "leader_within_30m", "table_config"]
