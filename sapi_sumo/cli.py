@@ -35,6 +35,7 @@ COMMANDS = {
     "model-summary": "model_summary",
     "eval": "evaluate",
     "table": "table",
+    "export": "export",
     "bench": "bench",
     "clean": "clean",
 }

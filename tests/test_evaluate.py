@@ -220,3 +220,17 @@ def test_predict_split_keeps_split_order(runs, tiny_dataset):
     assert torch.from_numpy(preds["gt"]).isfinite().all()
     # the renders' dashed comparison line is the same extrapolation as the model
     assert np.allclose(preds["pred"], constant_velocity_xy(preds["history"]), atol=1e-4)
+
+
+def test_export_writes_a_parity_checked_onnx_into_the_run(runs, tmp_path, capsys):
+    pytest.importorskip("onnxruntime")
+    from sapi_sumo.cli import main as cli
+
+    run = tmp_path / "sapi"
+    shutil.copytree(runs["sapi"], run)
+    assert cli(["export", "--run", str(run)]) == 0
+    out = capsys.readouterr().out
+    assert (run / "model.onnx").is_file() and "max |onnx - torch|" in out and "ms" in out
+    assert cli(["export", "--run", str(run)]) == 2  # exists: only with --overwrite
+    assert "--overwrite" in capsys.readouterr().err
+    assert cli(["export", "--run", str(run), "--overwrite"]) == 0

@@ -145,3 +145,26 @@ def test_folded_scene_encoder_equals_the_conv3d(name: str) -> None:
         plain = model(raster, history)
     assert torch.allclose(folded, plain, atol=1e-4, rtol=1e-4)
     assert folded.abs().max() > 0  # not trivially equal
+
+
+@pytest.mark.parametrize("name", ["sapi", "lstm", "constant_velocity"])
+def test_onnx_export_matches_pytorch(name: str, tmp_path) -> None:
+    pytest.importorskip("onnxruntime")
+    from sapi_sumo.learn.export import (
+        PARITY_TOLERANCE_M,
+        example_inputs,
+        export_onnx,
+        onnx_session,
+        parity_max_abs_m,
+    )
+
+    torch.manual_seed(0)
+    model = create_model(name).eval()
+    path = export_onnx(model, tmp_path / f"{name}.onnx")
+    assert parity_max_abs_m(model, path) < PARITY_TOLERANCE_M
+    session = onnx_session(path)  # the batch axis is dynamic: 5 samples in, 5 futures out
+    raster, history = example_inputs(model, 5)
+    (future,) = session.run(None, {"raster": raster.numpy(), "history": history.numpy()})
+    assert future.shape == (5, 15, 2)
+    if name == "sapi":
+        assert model.fold_conv3d is None  # the export left the model as it was

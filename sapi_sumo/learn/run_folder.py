@@ -34,7 +34,14 @@ from sapi_sumo.viz.grid import save_png
 
 log = logging.getLogger(__name__)
 
-RUN_FILES = ("config.json", "metrics.csv", "curves.png", "checkpoint_last.pt", "checkpoint_best.pt")
+RUN_FILES = (
+    "config.json",
+    "metrics.csv",
+    "curves.png",
+    "checkpoint_last.pt",
+    "checkpoint_best.pt",
+    "model.onnx",  # `sapi-sumo export`
+)
 METRICS_COLUMNS = (
     "epoch",
     "step",
