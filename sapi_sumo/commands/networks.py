@@ -1,21 +1,71 @@
-"""`sapi-sumo networks`: build the shipped networks with netconvert (and draw them)."""
+"""`sapi-sumo networks`: build the shipped networks, family members, or city crops (and draw them)."""
 
 from __future__ import annotations
 
 import argparse
 import logging
+from pathlib import Path
 
-HELP = "build every shipped network (or the named ones) with netconvert"
+HELP = (
+    "build every shipped network (or the named ones), the members of a family (--family), "
+    "or crops of a city network around its junctions (--net)"
+)
 log = logging.getLogger(__name__)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("names", nargs="*", help="network names (default: all shipped)")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
-    p.add_argument("--png", action="store_true", help="also draw networks/<name>/<name>.png")
+    p.add_argument("--png", action="store_true", help="also draw each network as a PNG")
+    p.add_argument(
+        "--family", default=None, help="a family (scenarios/families/<name>.toml or a TOML path)"
+    )
+    p.add_argument("--count", type=int, default=10, help="family members to write [10]")
+    p.add_argument("--first", type=int, default=0, help="seed of the first member [0]")
+    p.add_argument("--net", default=None, help="a city network (.net.xml[.gz] or .osm) to crop")
+    p.add_argument(
+        "--junction", action="append", default=None, help="junction id to crop around (repeatable)"
+    )
+    p.add_argument("--radius-m", type=float, default=200.0, help="crop radius [200]")
+    p.add_argument("--min-legs", type=int, default=3, help="without --junction: legs at least [3]")
+    p.add_argument(
+        "--control", default="any", help="without --junction: any | signalised | unsignalised"
+    )
+    p.add_argument(
+        "--select-max", type=int, default=4, help="without --junction: at most this many [4]"
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder for --family / --net [networks/families/<family> | "
+        "networks/crops/<net>]",
+    )
+
+
+def _check(args: argparse.Namespace) -> None:
+    from sapi_sumo.config import ConfigError
+
+    if args.family and args.net:
+        raise ConfigError("--family and --net: give one of them")
+    if (args.family or args.net) and args.names:
+        raise ConfigError(f"{args.names[0]}: network names go without --family / --net")
+    if args.count < 1:
+        raise ConfigError(f"--count: {args.count} must be >= 1")
+    if not args.radius_m > 0:
+        raise ConfigError(f"--radius-m: {args.radius_m} must be > 0")
+    if args.control not in ("any", "signalised", "unsignalised"):
+        raise ConfigError(f"--control: {args.control!r} is not any, signalised or unsignalised")
+    if args.min_legs < 3 or args.select_max < 0:
+        raise ConfigError("--min-legs must be >= 3 and --select-max >= 0")
 
 
 def run(args: argparse.Namespace) -> int:
+    _check(args)
+    if args.family:
+        return _members(args)
+    if args.net:
+        return _crops(args)
     from sapi_sumo.scene.netplot import draw_network_png
     from sapi_sumo.sumo.build import build_network, network_names
 
@@ -24,4 +74,72 @@ def run(args: argparse.Namespace) -> int:
         log.info("network %s -> %s", name, path)
         if args.png:
             log.info("drawing %s", draw_network_png(path, path.with_name(f"{name}.png")))
+    return 0
+
+
+def _members(args: argparse.Namespace) -> int:
+    from sapi_sumo.io import claim_folder
+    from sapi_sumo.progress import progress
+    from sapi_sumo.scene.netplot import draw_network_png
+    from sapi_sumo.sumo.family import load_family, sample_member
+    from sapi_sumo.sumo.family_net import NETWORKS_FOLDER, build_member
+
+    family = load_family(args.family)  # a bad family fails before the folder is touched
+    members = [sample_member(family, seed) for seed in range(args.first, args.first + args.count)]
+    out = args.out or Path("networks") / "families" / family.name
+    with claim_folder(out, NETWORKS_FOLDER):
+        for member in progress(members, "members", unit="net"):
+            folder = out / member.member_id
+            if args.force:
+                (folder / "member.json").unlink(missing_ok=True)
+            net = build_member(member, folder)
+            if args.png:
+                draw_network_png(net, net.with_name(f"{member.member_id}.png"))
+            print(f"{member.member_id}: {member.layout}, {member.control.kind}, {net}")
+    print(f"{len(members)} members of {family.name} in {out}")
+    return 0
+
+
+def _crops(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from sapi_sumo.io import claim_folder
+    from sapi_sumo.scene.netplot import draw_network_png
+    from sapi_sumo.sumo.build import check_net_file, network_stem
+    from sapi_sumo.sumo.citynet import (
+        SelectRule,
+        crop_id,
+        crop_network,
+        import_osm,
+        is_osm,
+        select_junctions,
+    )
+    from sapi_sumo.sumo.family_net import NETWORKS_FOLDER
+    from sapi_sumo.sumo.netreader import read_lane_graph
+
+    net = Path(args.net)
+    stem = (
+        network_stem(net.name.split(".osm")[0] + ".net.xml") if is_osm(net) else network_stem(net)
+    )
+    out = args.out or Path("networks") / "crops" / stem
+    rule = SelectRule(
+        tuple(args.junction or ()), args.min_legs, args.control, args.select_max, args.radius_m
+    )
+    with tempfile.TemporaryDirectory(prefix="sapi-osm-") as tmp:
+        if is_osm(net):
+            net = import_osm(net, Path(tmp) / f"{stem}.net.xml")
+        else:
+            check_net_file(net)
+        picked = select_junctions(read_lane_graph(net), rule)  # errors before the folder
+        with claim_folder(out, NETWORKS_FOLDER):
+            for junction in picked:
+                name = crop_id(stem, junction.junction_id)
+                path = out / name / f"{name}.net.xml"
+                if args.force or not path.is_file():
+                    crop_network(net, junction, args.radius_m, path)
+                if args.png:
+                    centre = (junction.x_m, junction.y_m)
+                    draw_network_png(path, path.with_name(f"{name}.png"), centre)
+                print(f"{name}: {junction.n_legs} legs, {junction.sumo_type}, {path}")
+    print(f"{len(picked)} crops of {stem} in {out}")
     return 0

@@ -20,7 +20,8 @@ from pathlib import Path
 from sapi_sumo.config import ConfigError, Interrupted, Terminated, to_dict
 from sapi_sumo.data.config import DatasetConfig
 from sapi_sumo.data.manifest import build_manifest
-from sapi_sumo.data.plan import Task, plan
+from sapi_sumo.data.plan import NETWORKS, Task, plan, prepare_networks, split_networks
+from sapi_sumo.data.policy import apply_policy
 from sapi_sumo.data.samples import samples_table
 from sapi_sumo.data.schema import SPLITS
 from sapi_sumo.data.shards import shard_entry, trim, write_shard
@@ -29,6 +30,7 @@ from sapi_sumo.parallel import check_workers, run_tasks
 from sapi_sumo.progress import progress
 from sapi_sumo.sumo.binaries import sumo_version
 from sapi_sumo.sumo.build import resolve_network
+from sapi_sumo.sumo.family_net import MEMBER_FILES
 from sapi_sumo.sumo.runner import RUN_FILES, run_simulation
 
 log = logging.getLogger(__name__)
@@ -49,6 +51,7 @@ def _dataset_members() -> tuple[str, ...]:
         "examples.png",
         *(f"{split}/*.parquet" for split in SPLITS),
         *(f"tracks/*/{name}" for name in RUN_FILES),
+        *(f"{NETWORKS}/*/{name}" for name in MEMBER_FILES),
     )
 
 
@@ -61,6 +64,8 @@ def build_shard(task: Task) -> dict:
         return shard_entry(task, task.shard_path)
     run_simulation(task.spec)
     table = samples_table(task)
+    if task.config.has_policy:
+        table = apply_policy(table, task.config)
     write_shard(task.shard_path, table, task.config.rows_per_group)
     return shard_entry(task, task.shard_path)
 
@@ -85,11 +90,12 @@ def build_dataset(
     resolved = {"dataset": to_dict(config), "profile": profile}
     tasks = plan(config, root)
     workers = check_workers(workers if workers is not None else (config.workers or None))
-    for network in sorted({t.scenario.network for t in tasks}):
+    for network in sorted({t.scenario.network for t in tasks if t.network_job is None}):
         resolve_network(network)  # a broken network fails here, before the folder is touched
     t0 = time.perf_counter()
     with claim_folder(root, DATASET_FOLDER, scratch=("config.json",)) as claim:
         resolved = _pin_config(claim, resolved, overwrite)
+        prepare_networks(tasks, workers)  # members, imports, crops: DATA/networks/
         done = [t for t in tasks if t.shard_path.is_file()]
         todo = [t for t in tasks if not t.shard_path.is_file()]
         entries = [shard_entry(t, t.shard_path) for t in done]
@@ -110,7 +116,9 @@ def build_dataset(
             bar.close()
         if config.max_samples:
             entries = trim(entries, config, root, tasks)
-        manifest = build_manifest(name or root.name, config, resolved, entries, sumo_version())
+        manifest = build_manifest(
+            name or root.name, config, resolved, entries, sumo_version(), split_networks(tasks)
+        )
         atomic_write_json(root / "manifest.json", manifest)
     log.info(
         "dataset %s: %s samples in %.0f s",

@@ -32,6 +32,22 @@ class DatasetConfig:
     workers: int = 0  # 0 = all cores
     net: str = ""  # any .net.xml instead of the shipped scenarios
     max_samples: Mapping[str, int] = field(default_factory=dict)  # per split; {} = all
+    # --- Intersection variety (issue 11): families, city crops, splits, sample policy ---
+    family: str = ""  # a family (scenarios/families/<name>.toml) or TOML path: its members
+    members: int = 0  # how many members (seeds first_member, first_member + 1, ...)
+    first_member: int = 0
+    crop_radius_m: float = 0.0  # > 0: `net` cropped to this radius around each junction
+    junctions: tuple[str, ...] = ()  # junction ids of `net` to crop around; () = the rule:
+    select_min_legs: int = 3  # ... every junction with this many legs or more,
+    select_control: str = "any"  # ... any | signalised | unsignalised,
+    select_max: int = 0  # ... at most this many (0: no limit), crops not overlapping
+    split_by: str = "run"  # run | intersection (whole networks kept out of training)
+    seen_test_runs: int = 0  # split_by intersection: runs per training network and density
+    #                          that go to test (in-distribution numbers next to held-out ones)
+    keep_still_share: float = 1.0  # share kept of windows whose target never moves
+    still_max_m: float = 1.0  # ... "never moves": within this distance over the whole window
+    balance_movements: float = 0.0  # > 0: no movement more than this times the rarest (per run)
+    balance_stops: float = 0.0  # > 0: stopping and not stopping at most this ratio (per run)
 
     def __post_init__(self) -> None:
         for key in ("duration_s", "max_distance_to_junction_m", "metres_per_px", "d_m"):
@@ -70,6 +86,50 @@ class DatasetConfig:
                 limit,
                 "must be a whole number >= 1",
             )
+
+        self._check_variety()
+
+    def _check_variety(self) -> None:
+        require(self.members >= 0, "members", self.members, "must be >= 0")
+        require(not self.members or bool(self.family), "family", self.family, "must name a family")
+        require(not (self.family and self.net), "net", self.net, "and family exclude each other")
+        require(self.crop_radius_m >= 0, "crop_radius_m", self.crop_radius_m, "must be >= 0")
+        require(self.select_min_legs >= 3, "select_min_legs", self.select_min_legs, "must be >= 3")
+        require(self.select_max >= 0, "select_max", self.select_max, "must be >= 0")
+        require(
+            self.select_control in ("any", "signalised", "unsignalised"),
+            "select_control",
+            self.select_control,
+            "must be any, signalised or unsignalised",
+        )
+        require(
+            self.split_by in ("run", "intersection"),
+            "split_by",
+            self.split_by,
+            "must be run or intersection",
+        )
+        require(
+            0 <= self.seen_test_runs < self.runs_per_density
+            and (self.seen_test_runs == 0 or self.split_by == "intersection"),
+            "seen_test_runs",
+            self.seen_test_runs,
+            "must be below runs_per_density, and used only with split_by = intersection",
+        )
+        require(
+            0 <= self.keep_still_share <= 1,
+            "keep_still_share",
+            self.keep_still_share,
+            "must lie in [0, 1]",
+        )
+        require(self.still_max_m > 0, "still_max_m", self.still_max_m, "must be > 0")
+        for key in ("balance_movements", "balance_stops"):
+            value = getattr(self, key)
+            require(value == 0 or value >= 1, key, value, "must be 0 (off) or a ratio >= 1")
+
+    @property
+    def has_policy(self) -> bool:
+        """Whether a sample policy thins the windows (data/policy.py)."""
+        return self.keep_still_share < 1 or self.balance_movements > 0 or self.balance_stops > 0
 
     @property
     def raster_shape(self) -> RasterShape:

@@ -26,6 +26,7 @@ import pyarrow as pa
 import sapi_sumo
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.config import DatasetConfig
+from sapi_sumo.data.policy import policy_summary
 from sapi_sumo.data.schema import SCHEMA_VERSION, SPLITS
 from sapi_sumo.horizon import HISTORY_STEPS
 from sapi_sumo.io import sha256_of
@@ -165,9 +166,19 @@ def check_shard_file(shard: ShardInfo, manifest_path: Path, *, verify_hash: bool
 
 
 def build_manifest(
-    name: str, config: DatasetConfig, resolved: dict, entries: list[dict], sumo_version: str
+    name: str,
+    config: DatasetConfig,
+    resolved: dict,
+    entries: list[dict],
+    sumo_version: str,
+    intersections: dict | None = None,
 ) -> dict:
-    """The manifest of a dataset from its shards' entries (`shards.shard_entry`)."""
+    """The manifest of a dataset from its shards' entries (`shards.shard_entry`).
+
+    `intersections` (plan.split_networks) is recorded when the dataset has something to say
+    about its networks: split by intersection, family members or city crops; the sample
+    policy's settings and counts when it has one. The default dataset's manifest has neither.
+    """
     entries = sorted(entries, key=lambda e: (SPLITS.index(e["split"]), e["run_id"]))
     counts: dict[str, Counter] = {
         k: Counter()
@@ -181,6 +192,13 @@ def build_manifest(
     counts_out["lane_change_future"] = sum(e["lane_change_future"] for e in entries)
     counts_out["stops_future"] = sum(e["stops_future"] for e in entries)
     counts_out["total"] = sum(e["rows"] for e in entries)
+    extra: dict[str, Any] = {}
+    if intersections and (
+        set(intersections) - {"split_by", "networks"} or config.split_by != "run"
+    ):
+        extra["intersections"] = intersections
+    if config.has_policy:
+        extra["policy"] = policy_summary(config, entries)
     return {
         "schema_version": SCHEMA_VERSION,
         "name": name,
@@ -198,6 +216,7 @@ def build_manifest(
         "seeds": {e["run_id"]: e["seed"] for e in entries},
         "counts": counts_out,
         "shards": entries,
+        **extra,
     }
 
 

@@ -20,6 +20,7 @@ from sapi_sumo.config import ConfigError
 from sapi_sumo.data.config import DatasetConfig
 from sapi_sumo.data.manifest import DatasetInfo, ShardInfo
 from sapi_sumo.data.plan import Task
+from sapi_sumo.data.policy import shard_policy
 from sapi_sumo.data.schema import SPLITS, schema_metadata
 from sapi_sumo.horizon import FUTURE_STEPS, HISTORY_STEPS
 from sapi_sumo.io import atomic_write, sha256_of
@@ -60,6 +61,7 @@ def shard_entry(task: Task, path: Path) -> dict:
     except Exception as exc:
         raise ConfigError(f"{path}: corrupt or truncated shard ({exc})") from None
     info = task.spec
+    policy = shard_policy(meta.schema.to_arrow_schema())
     return {
         "path": str(path.relative_to(task.root)),
         "split": task.split,
@@ -75,6 +77,7 @@ def shard_entry(task: Task, path: Path) -> dict:
         "movement": dict(sorted(Counter(labels["movement"].to_pylist()).items())),
         "lane_change_future": int(sum(labels["lane_change_future"].to_pylist())),
         "stops_future": int(sum(labels["stops_future"].to_pylist())),
+        **({"policy": policy} if policy else {}),
     }
 
 

@@ -26,6 +26,7 @@ class LaneShape:
     width_m: float
     internal: bool
     no_change: bool  # lane changes banned for cars both ways (solid lines)
+    bus_only: bool = False  # buses may use it, cars may not
 
 
 def lane_shapes(graph: LaneGraph) -> list[LaneShape]:
@@ -33,14 +34,22 @@ def lane_shapes(graph: LaneGraph) -> list[LaneShape]:
     out = []
     for lane in graph.lanes.values():
         banned = not lane.may_change("passenger", True) and not lane.may_change("passenger", False)
-        out.append(LaneShape(lane.lane_id, lane.shape_xy_m, lane.width_m, lane.is_internal, banned))
+        bus = lane.allows("bus") and not lane.allows("passenger")
+        out.append(
+            LaneShape(lane.lane_id, lane.shape_xy_m, lane.width_m, lane.is_internal, banned, bus)
+        )
     return out
 
 
 def draw_network(
-    net_path: Path, px_per_m: float = 5.0, extent_m: float | None = 90.0, margin_m: float = 10.0
+    net_path: Path,
+    px_per_m: float = 5.0,
+    extent_m: float | None = 90.0,
+    margin_m: float = 10.0,
+    centre_xy_m: tuple[float, float] | None = None,
 ) -> np.ndarray:
-    """BGR image of the lanes; `extent_m` crops to +-extent around the network's centre."""
+    """BGR image of the lanes; `extent_m` crops to +-extent around `centre_xy_m` (default:
+    the network's first intersection). Bus-only lanes are drawn in red."""
     graph = read_lane_graph(net_path)
     lanes = lane_shapes(graph)
     pts = np.concatenate([np.asarray(lane.shape_xy_m) for lane in lanes])
@@ -48,6 +57,8 @@ def draw_network(
     if extent_m is not None:
         found = find_intersections(graph)
         centre = np.array([found[0].x_m, found[0].y_m]) if found else 0.5 * (lo + hi)
+        if centre_xy_m is not None:
+            centre = np.asarray(centre_xy_m, dtype=np.float64)
         lo, hi = np.maximum(lo, centre - extent_m), np.minimum(hi, centre + extent_m)
     w, h = (np.ceil((hi - lo) * px_per_m)).astype(int)
     img = np.full((h, w, 3), 255, np.uint8)
@@ -64,6 +75,8 @@ def draw_network(
             if lane.internal
             else ((90, 90, 90) if lane.no_change else (150, 150, 150))
         )
+        if lane.bus_only and not lane.internal:
+            colour = (90, 90, 200) if lane.no_change else (130, 130, 225)
         thickness = max(1, int(round(lane.width_m * px_per_m)) - 2)
         cv2.polylines(img, [to_px(lane.shape_xy_m)], False, colour, thickness, cv2.LINE_AA, shift=3)
     for lane in lanes:  # an arrow in the middle of each lane shows its direction
@@ -87,7 +100,7 @@ def draw_network(
     cv2.putText(img, name, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(
         img,
-        "dark: solid lines, no lane change; light: junction",
+        "dark: solid lines, no lane change; light: junction; red: bus only",
         (8, 42),
         cv2.FONT_HERSHEY_SIMPLEX,
         0.45,
@@ -98,8 +111,10 @@ def draw_network(
     return img
 
 
-def draw_network_png(net_path: Path, out: Path) -> Path:
-    return save_png(out, draw_network(net_path))
+def draw_network_png(
+    net_path: Path, out: Path, centre_xy_m: tuple[float, float] | None = None
+) -> Path:
+    return save_png(out, draw_network(net_path, centre_xy_m=centre_xy_m))
 
 
 def _length(shape) -> float:

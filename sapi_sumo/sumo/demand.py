@@ -8,20 +8,22 @@ routes each flow from its source edge to its sink edge itself. Vehicles enter on
 lane of the approach and change lanes (over `lanechange_duration_s`) to reach a lane that
 serves their movement before the solid-line zone, which gives the dataset lane changes.
 
-Networks that are not shipped (any `.net.xml`) get generic demand: every fringe edge that
-leads into the network is a source, and each source sends its flow to up to three sinks
-reachable from it, chosen with the run's seed.
+Networks without named approaches (family members, city networks, any `.net.xml`) get route
+demand (`generic_flows`): routes from every fringe source follow the turning shares at each
+junction, U-turns only where no other way goes on, optionally with a demand peak (below).
 """
 
 from __future__ import annotations
 
-import random
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from sapi_sumo.config import ConfigError
-from sapi_sumo.sumo.intersections import Intersection, find_intersections
+from sapi_sumo.sumo.intersections import find_intersections, movement_of_direction
 from sapi_sumo.sumo.netreader import LaneGraph, read_lane_graph
 from sapi_sumo.sumo.scenario import Scenario
 
@@ -34,6 +36,9 @@ class Flow:
     vehicles_per_hour: float
     approach: str
     movement: str
+    route: tuple[str, ...] = ()  # the whole route; () lets SUMO route from_edge -> to_edge
+    begin_s: float = 0.0
+    end_s: float | None = None  # None: the end of the run
 
 
 def shipped_flows(
@@ -82,57 +87,138 @@ def shipped_flows(
     return flows
 
 
-def generic_flows(
-    net_path: Path, vehicles_per_hour: float, seed: int, sinks_per_source: int = 3
-) -> list[Flow]:
-    """Flows for any network: fringe sources to reachable fringe sinks through intersections."""
+def scenario_flows(scenario: Scenario, net_path: Path, factor: float, seed: int) -> list[Flow]:
+    """The flows of one run: per named approach (shipped scenarios), else generated routes."""
+    if scenario.approaches:
+        return shipped_flows(scenario, net_path, factor)
+    return generic_flows(scenario, net_path, factor, seed)
+
+
+# --------------------------------------------------------------------------------------------
+# Route demand for networks without named approaches: family members and city networks.
+#
+# Every fringe edge that leads into the network is a source. From it, routes are followed
+# edge by edge along the connections a car may take; at each junction the movement (left,
+# straight, right) is chosen with the scenario's turning shares (`Scenario.turns`, or the
+# source's own in `Scenario.sources`), among the movements the junction offers there; a
+# U-turn only where it is the only way on; no edge twice. A route ends on a fringe edge that
+# leads out. The most likely routes of each source (MAX_ROUTES, each at least MIN_ROUTE_P)
+# share its demand in proportion to their probability, as one Poisson flow each; with a
+# demand peak (`Scenario.peak`) each flow is cut into PEAK_BLOCK_S blocks whose rates follow
+# the peak.
+
+MAX_ROUTES = 12
+MIN_ROUTE_P = 0.01
+MAX_ROUTE_EDGES = 80
+PEAK_BLOCK_S = 15.0
+
+
+def generic_flows(scenario: Scenario, net_path: Path, factor: float, seed: int) -> list[Flow]:
+    """Route flows from every fringe source of any network (see the comment above)."""
+    del seed  # the routes follow from the network and the shares alone (no sampling)
     graph = read_lane_graph(net_path)
-    intersections: list[Intersection] = find_intersections(graph)
-    if not intersections:
+    if not find_intersections(graph):
         raise ConfigError(f"{net_path}: no junction with three or more legs found")
+    moves = _car_moves(graph)
     edges = [
         e for e in graph.edges.values() if not e.is_special and graph.allows(e.edge_id, "passenger")
     ]
     sources = sorted(
-        (e for e in edges if not _has_real_incoming(graph, e)), key=lambda e: e.edge_id
+        (e.edge_id for e in edges if not _has_real_incoming(graph, e) and moves.get(e.edge_id)),
     )
-    sinks = sorted((e for e in edges if not _has_real_outgoing(graph, e)), key=lambda e: e.edge_id)
-    if not sources or not sinks:
+    if not sources:
         raise ConfigError(f"{net_path}: no fringe edges to place demand on")
-    rng = random.Random(seed)
+    end_s = scenario.warmup_s + scenario.duration_s
+    blocks = _blocks(scenario, end_s)
     flows = []
     for source in sources:
-        candidates = [s for s in sinks if s is not source]
-        rng.shuffle(candidates)
-        reachable = _reachable(graph, source.edge_id, "passenger")
-        chosen = [s for s in candidates if s.edge_id in reachable][:sinks_per_source]
-        for sink in chosen:
-            flows.append(
-                Flow(
-                    f"{source.edge_id}__{sink.edge_id}",
-                    source.edge_id,
-                    sink.edge_id,
-                    vehicles_per_hour / len(chosen),
-                    source.edge_id,
-                    "any",
+        own = scenario.sources.get(source, {})
+        vph = float(own.get("vehicles_per_hour", scenario.source_vehicles_per_hour)) * factor
+        turns = own.get("turns", scenario.turns)
+        for k, (route, p) in enumerate(_routes(graph, moves, source, turns)):
+            for b, (begin_s, stop_s, gain) in enumerate(blocks):
+                flows.append(
+                    Flow(
+                        f"{source}__r{k}" + (f"_b{b}" if len(blocks) > 1 else ""),
+                        source,
+                        route[-1],
+                        vph * p * gain,
+                        source,
+                        "route",
+                        route=route,
+                        begin_s=begin_s,
+                        end_s=stop_s,
+                    )
                 )
-            )
     if not flows:
         raise ConfigError(f"{net_path}: no source edge reaches a sink edge")
-    return flows
+    # SUMO reads route files incrementally and wants them sorted by departure time
+    return sorted(flows, key=lambda f: f.begin_s)
 
 
-def _reachable(graph: LaneGraph, start: str, vclass: str) -> set[str]:
-    """Edges a `vclass` vehicle can reach from edge `start` (not counting `start` itself)."""
-    seen: set[str] = set()
-    stack = [start]
+def _blocks(scenario: Scenario, end_s: float) -> list[tuple[float, float, float]]:
+    """(begin, end, demand multiplier) of the run's time blocks: one block without a peak."""
+    peak = scenario.peak
+    if not peak or float(peak.get("gain", 0.0)) <= 0:
+        return [(0.0, end_s, 1.0)]
+    centre = scenario.warmup_s + float(peak["at"]) * scenario.duration_s
+    width, gain = float(peak["width_s"]), float(peak["gain"])
+    out = []
+    for k in range(math.ceil(end_s / PEAK_BLOCK_S)):
+        t0, t1 = k * PEAK_BLOCK_S, min((k + 1) * PEAK_BLOCK_S, end_s)
+        mid = 0.5 * (t0 + t1)
+        out.append((t0, t1, 1.0 + gain * math.exp(-0.5 * ((mid - centre) / width) ** 2)))
+    return out
+
+
+@cache
+def _car_moves(graph: LaneGraph) -> dict[str, tuple[tuple[str, str], ...]]:
+    """Edge -> (next edge, SUMO dir) a car may take: a connection between car lanes."""
+    out: dict[str, dict[tuple[str, str], None]] = {}
+    for c in graph.connections:
+        a, b = graph.lanes[c.from_lane], graph.lanes[c.to_lane]
+        if a.is_internal or b.is_internal or not (a.allows("passenger") and b.allows("passenger")):
+            continue
+        out.setdefault(a.edge_id, {})[(b.edge_id, c.direction)] = None
+    return {k: tuple(v) for k, v in out.items()}
+
+
+def _routes(
+    graph: LaneGraph,
+    moves: Mapping[str, tuple[tuple[str, str], ...]],
+    source: str,
+    turns: Mapping[str, float],
+) -> list[tuple[tuple[str, ...], float]]:
+    """The most likely routes from `source` with their probabilities (summing to 1)."""
+    done: list[tuple[tuple[str, ...], float]] = []
+    stack: list[tuple[tuple[str, ...], float]] = [((source,), 1.0)]
     while stack:
-        for to_edge, _direction in graph.edges[stack.pop()].outgoing:
-            if to_edge not in seen and graph.allows(to_edge, vclass):
-                seen.add(to_edge)
-                stack.append(to_edge)
-    seen.discard(start)
-    return seen
+        path, p = stack.pop()
+        options = [(to, d) for to, d in moves.get(path[-1], ()) if to not in path]
+        if not options or not _has_real_outgoing(graph, graph.edges[path[-1]]):
+            if len(path) > 1 and not _has_real_outgoing(graph, graph.edges[path[-1]]):
+                done.append((path, p))
+            continue
+        if len(path) >= MAX_ROUTE_EDGES:
+            continue
+        by_movement: dict[str, list[str]] = {}
+        for to, direction in options:
+            by_movement.setdefault(movement_of_direction(direction), []).append(to)
+        if len(by_movement) > 1:
+            by_movement.pop("u_turn", None)  # a U-turn only where it is the only way on
+        weights = {m: float(turns.get(m, 0.0)) for m in by_movement}
+        total = sum(weights.values())
+        if total <= 0:
+            weights, total = {m: 1.0 for m in by_movement}, float(len(by_movement))
+        for movement, targets in by_movement.items():
+            for to in targets:
+                q = p * weights[movement] / total / len(targets)
+                if q >= MIN_ROUTE_P:
+                    stack.append(((*path, to), q))
+    done.sort(key=lambda item: (-item[1], item[0]))
+    done = done[:MAX_ROUTES]
+    total = sum(p for _, p in done)
+    return [(route, p / total) for route, p in done]
 
 
 def _has_real_incoming(graph: LaneGraph, edge) -> bool:
@@ -160,13 +246,23 @@ def write_routes(path: Path, scenario: Scenario, flows: list[Flow], end_s: float
             f'minGap="{v.min_gap_m:g}" speedDev="0.1"/>'
         )
     lines.append("    </vTypeDistribution>")
+    routes = list(dict.fromkeys(f.route for f in flows if f.route))
+    route_id = {route: f"r{k}" for k, route in enumerate(routes)}
+    for route in routes:
+        lines.append(f'    <route id="{route_id[route]}" edges={quoteattr(" ".join(route))}/>')
     for f in flows:
         if f.vehicles_per_hour <= 0:
             continue
         rate = f.vehicles_per_hour / 3600.0
+        end = end_s if f.end_s is None else f.end_s
+        where = (
+            f'route="{route_id[f.route]}"'
+            if f.route
+            else f"from={quoteattr(f.from_edge)} to={quoteattr(f.to_edge)}"
+        )
         lines.append(
-            f'    <flow id={quoteattr(f.flow_id)} type="mix" begin="0" end="{end_s:g}" '
-            f'from={quoteattr(f.from_edge)} to={quoteattr(f.to_edge)} period="exp({rate:.6f})" '
+            f'    <flow id={quoteattr(f.flow_id)} type="mix" begin="{f.begin_s:g}" end="{end:g}" '
+            f'{where} period="exp({rate:.6f})" '
             'departLane="random" departSpeed="desired" departPos="base"/>'
         )
     lines.append("</routes>")

@@ -33,7 +33,7 @@ from sapi_sumo.parallel import run_tasks
 from sapi_sumo.sumo.binaries import binary, sumo_version
 from sapi_sumo.sumo.build import resolve_network
 from sapi_sumo.sumo.convert import sumo_pose_to_centre
-from sapi_sumo.sumo.demand import generic_flows, shipped_flows, write_routes
+from sapi_sumo.sumo.demand import scenario_flows, write_routes
 from sapi_sumo.sumo.scenario import Scenario
 
 # The files of a run folder, all written by `run_simulation`.
@@ -154,11 +154,7 @@ def prepare_demand(spec: RunSpec, net_path: Path, routes_path: Path) -> None:
     s = spec.scenario
     _label, factor = s.density_factor(spec.density)
     end_s = s.warmup_s + s.duration_s
-    if s.approaches:
-        flows = shipped_flows(s, net_path, factor)
-    else:
-        flows = generic_flows(net_path, s.mean_approach_vph() * factor, spec.seed)
-    write_routes(routes_path, s, flows, end_s)
+    write_routes(routes_path, s, scenario_flows(s, net_path, factor, spec.seed), end_s)
 
 
 def run_simulation(spec: RunSpec, *, record: bool = True, overwrite: bool = False) -> RunResult:

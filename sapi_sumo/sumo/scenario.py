@@ -14,7 +14,7 @@ import math
 import re
 import zlib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,11 @@ from sapi_sumo.sumo.build import network_stem
 TURN_MOVEMENTS = ("left", "straight", "right")
 """Movements a scenario's turn shares may name (sample labels add u_turn and none: see
 data.schema.MOVEMENT_LABELS)."""
+
+
+DEFAULT_TURNS = {"left": 0.2, "straight": 0.6, "right": 0.2}
+"""Turning shares of generated routes on networks without named approaches (a route takes
+each movement a junction offers with this share, renormalised over the ones offered)."""
 
 
 # Vehicle classes that SUMO knows and our networks allow; others are rejected at load time.
@@ -76,6 +81,15 @@ class Scenario:
     # Networks that are not shipped have no named approaches: each fringe edge leading in
     # gets this demand (veh/h at factor 1.0) instead, see sumo/demand.py.
     source_vehicles_per_hour: float = 0.0
+    # --- Route demand on networks without named approaches (sumo/demand.py, issue 11) ---
+    # turns: movement -> share at every junction a generated route passes; sources: fringe
+    # edge -> {"vehicles_per_hour", "turns"} of its own (family members); peak: {} or
+    # {"gain", "at" (share of the recorded time), "width_s"}, a demand peak within a run;
+    # member: a family member's parameters (sumo/family.py), recorded in run.json.
+    turns: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_TURNS))
+    sources: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    peak: Mapping[str, float] = field(default_factory=dict)
+    member: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def record_every_steps(self) -> int:
@@ -298,6 +312,7 @@ def generic_scenario(net_path: Path) -> Scenario:
 
 
 __all__ = [
+    "DEFAULT_TURNS",
     "TURN_MOVEMENTS",
     "VEHICLE_CLASSES",
     "Approach",

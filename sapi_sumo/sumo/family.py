@@ -1,0 +1,292 @@
+"""Procedural intersection families: a TOML file of ranges and choices; a seed picks a member.
+
+    family = load_family("urban")                      # scenarios/families/urban.toml (family_file.py)
+    member = sample_member(family, seed=17)            # deterministic per (family, seed)
+    member.legs[0].angle_deg, member.control.kind      # what sumo/family_net.py builds
+
+Legs and roads: a leg is one arm of the junction (`angle_deg` its outward bearing, math
+degrees counter-clockwise from +x, at the junction). Legs on one road (the two arms of a
+straight crossing) share speed, lane width and median; the `major` road has priority where the
+control is `priority`. Four legs are two straight roads crossing at 90 deg + skew; three legs
+are a T (its through road straight, or bent by `offset_t_bend_deg`: an offset T) with a stem
+skewed off the perpendicular; five legs sit 72 deg apart with `five_jitter_deg` each.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from sapi_sumo.config import to_dict
+from sapi_sumo.sumo.family_file import (
+    CONTROL_KINDS,
+    LEFT_MODES,
+    SUMO_NODE_TYPE,
+    Family,
+    family_names,
+    load_family,
+)
+from sapi_sumo.sumo.scenario import Scenario, load_scenario
+
+# --------------------------------------------------------------------------------------------
+# Members
+
+
+@dataclass(frozen=True)
+class LegSpec:
+    """One arm of a member. Lane counts exclude pockets and the bus lane; lengths in metres
+    from the junction centre; `angle_deg` is the outward bearing (math degrees) at the centre."""
+
+    index: int
+    angle_deg: float
+    road: int
+    major: bool
+    length_m: float
+    lanes_in: int
+    lanes_out: int
+    left_pocket_m: float  # 0: no exclusive left pocket
+    right_pocket_m: float  # 0: no exclusive right pocket
+    bus_lane: bool  # the rightmost approach lane allows buses only
+    lane_width_m: float
+    speed_mps: float
+    median_m: float  # 0: undivided; else the carriageways are this far apart
+    solid_m: float  # solid-line zone before the stop line (no lane changes)
+    curve_deg: float  # the far part of the approach bends by this much (0: straight)
+    curve_start_m: float
+    vehicles_per_hour: float  # demand entering on this leg at density factor 1
+    turns: Mapping[str, float]  # left / straight / right shares of that demand
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    kind: str  # one of CONTROL_KINDS
+    left: str  # one of LEFT_MODES ("" when unsignalised)
+    cycle_s: int
+    green_weights: tuple[float, ...]  # fixed-time splits: green phase k gets its share
+    yellow_s: int
+    allred_s: int
+    left_green_s: int
+
+    @property
+    def sumo_type(self) -> str:
+        return SUMO_NODE_TYPE[self.kind]
+
+
+@dataclass(frozen=True)
+class Member:
+    """One intersection of a family; `params()` is what run.json and the manifest record."""
+
+    family: str
+    seed: int
+    member_id: str
+    layout: str  # t | offset_t | cross | five
+    legs: tuple[LegSpec, ...]
+    control: ControlSpec
+    peak: Mapping[str, float]  # {} or gain, at (share of the recorded time), width_s
+    vehicles: str  # scenario whose vehicle mix and timing the member's runs use
+
+
+def member_id(family: str, seed: int) -> str:
+    return f"{family}-{seed:04d}"
+
+
+def sample_member(family: Family, seed: int) -> Member:
+    """The member of `family` for `seed` (the same pair gives the same member everywhere)."""
+    rng = random.Random(f"{family.name}/{seed}")
+
+    def geo(key: str) -> Any:
+        return family.dist("geometry", key).sample(rng)
+
+    def has(table: str, key: str) -> bool:
+        return rng.random() < float(family.dist(table, key).sample(rng))
+
+    n_legs = int(geo("legs"))
+    angles, roads, layout = _angles(n_legs, geo, lambda: has("geometry", "offset_t_share"))
+    major = _major_road(n_legs, layout, rng)
+    road_params = {
+        r: {
+            "speed_mps": round(float(geo("speed_kmh")) / 3.6, 3),
+            "lane_width_m": float(geo("lane_width_m")),
+            "median_m": float(geo("median_width_m")) if has("geometry", "median_share") else 0.0,
+        }
+        for r in sorted(set(roads))
+    }
+    traffic = family.tables["traffic"]
+    legs = []
+    for i, (angle, road) in enumerate(zip(angles, roads, strict=True)):
+        length = float(geo("approach_length_m"))
+        bus = has("geometry", "bus_lane_share")
+        left = float(geo("pocket_length_m")) if has("geometry", "left_pocket_share") else 0.0
+        right = (
+            float(geo("pocket_length_m"))
+            if has("geometry", "right_pocket_share") and not bus
+            else 0.0
+        )
+        solid = float(geo("solid_line_m"))
+        curved = has("geometry", "curved_share")
+        curve = float(geo("curve_deg")) if curved else 0.0
+        left_share = float(traffic["left_share"].sample(rng))
+        right_share = float(traffic["right_share"].sample(rng))
+        legs.append(
+            LegSpec(
+                index=i,
+                angle_deg=round(angle % 360.0, 3),
+                road=road,
+                major=road == major,
+                length_m=length,
+                lanes_in=int(geo("lanes_in")),
+                lanes_out=int(geo("lanes_out")),
+                left_pocket_m=left,
+                right_pocket_m=right,
+                bus_lane=bus,
+                solid_m=solid,
+                curve_deg=curve,
+                curve_start_m=round(max(left, right, solid) + 15.0 + rng.uniform(0, 40), 3),
+                vehicles_per_hour=float(traffic["vehicles_per_hour"].sample(rng)),
+                turns={
+                    "left": left_share,
+                    "straight": round(1.0 - left_share - right_share, 3),
+                    "right": right_share,
+                },
+                **road_params[road],
+            )
+        )
+    legs = _fit(legs)
+    control = _control(family, rng, n_legs)
+    peak: dict[str, float] = {}
+    if has("traffic", "peak_share"):
+        peak = {k: float(traffic[f"peak_{k}"].sample(rng)) for k in ("gain", "at", "width_s")}
+    return Member(
+        family=family.name,
+        seed=seed,
+        member_id=member_id(family.name, seed),
+        layout=layout,
+        legs=tuple(legs),
+        control=control,
+        peak=peak,
+        vehicles=str(traffic["vehicles"].sample(rng)),
+    )
+
+
+def _angles(n_legs: int, geo, offset_t) -> tuple[list[float], list[int], str]:
+    """Outward bearings of the legs (math degrees), the road of each leg and the layout."""
+    rotation = float(geo("rotation_deg"))
+    if n_legs == 4:
+        skew = float(geo("skew_deg"))
+        angles = [0.0, 90.0 + skew, 180.0, 270.0 + skew]
+        return [rotation + a for a in angles], [0, 1, 0, 1], "cross"
+    if n_legs == 3:
+        bend = float(geo("offset_t_bend_deg")) if offset_t() else 0.0
+        skew = float(geo("skew_deg"))
+        angles = [0.0, 180.0 - bend, 270.0 - bend / 2.0 + skew]  # the stem in the wider gap
+        return [rotation + a for a in angles], [0, 0, 1], "offset_t" if bend else "t"
+    angles = [72.0 * k + float(geo("five_jitter_deg")) for k in range(5)]
+    return [rotation + a for a in angles], [0, 1, 2, 3, 4], "five"
+
+
+MIN_GAP_M = 8.0
+"""Pocket starts and the solid-line start closer than this are merged into one node."""
+
+
+def _fit(legs: list[LegSpec]) -> list[LegSpec]:
+    """Make sampled lengths buildable: every node of an approach lies clear of the junction
+    (whose size follows from the widest road and the sharpest angle between legs), nodes
+    closer than MIN_GAP_M merge, and the curve starts beyond them. The member records the
+    fitted values, so its parameters are what the network has."""
+    angles = sorted(leg.angle_deg for leg in legs)
+    gaps = [(b - a) % 360.0 for a, b in zip(angles, angles[1:] + angles[:1], strict=True)]
+    widest = max(
+        (leg.bus_lane + leg.lanes_in + (leg.left_pocket_m > 0) + (leg.right_pocket_m > 0))
+        * leg.lane_width_m
+        + leg.lanes_out * leg.lane_width_m
+        + leg.median_m
+        for leg in legs
+    )
+    sharpest = math.radians(min(min(gaps), 90.0))
+    clear_m = round(widest / 2.0 / math.sin(sharpest) + 15.0, 3)
+    out = []
+    for leg in legs:
+        left = max(leg.left_pocket_m, clear_m) if leg.left_pocket_m else 0.0
+        right = max(leg.right_pocket_m, clear_m) if leg.right_pocket_m else 0.0
+        if left and right and abs(left - right) < MIN_GAP_M:
+            right = left
+        solid = max(leg.solid_m, clear_m)
+        for pocket in (left, right):
+            if pocket and abs(solid - pocket) < MIN_GAP_M:
+                solid = pocket
+        curve_start = max(leg.curve_start_m, max(left, right, solid) + 15.0)
+        out.append(
+            replace(
+                leg,
+                left_pocket_m=left,
+                right_pocket_m=right,
+                solid_m=solid,
+                curve_start_m=round(curve_start, 3),
+                length_m=round(max(leg.length_m, curve_start + 40.0), 3),
+            )
+        )
+    return out
+
+
+def _major_road(n_legs: int, layout: str, rng: random.Random) -> int:
+    """Which road has priority: the through road of a T mostly, either road of a cross."""
+    if n_legs == 3:
+        return 0 if rng.random() < 0.8 else 1
+    return rng.randrange(2)
+
+
+def _control(family: Family, rng: random.Random, n_legs: int) -> ControlSpec:
+    c = family.tables["control"]
+    kind = str(c["kind"].sample(rng))
+    signalised = SUMO_NODE_TYPE[kind] == "traffic_light"
+    return ControlSpec(
+        kind=kind,
+        left=str(c["left"].sample(rng)) if signalised else "",
+        cycle_s=int(round(float(c["cycle_s"].sample(rng)))),
+        green_weights=tuple(float(c["green_weight"].sample(rng)) for _ in range(2 * n_legs)),
+        yellow_s=int(c["yellow_s"].sample(rng)),
+        allred_s=int(c["allred_s"].sample(rng)),
+        left_green_s=int(round(float(c["left_green_s"].sample(rng)))),
+    )
+
+
+def member_scenario(member: Member, net_path: Path) -> Scenario:
+    """The scenario of a member's runs: the timing, vehicle mix and density levels of
+    scenario `member.vehicles`, the member's demand per leg (its approach edge `L<i>_in0`),
+    turning shares and peak, and its parameters (recorded in run.json)."""
+    base = load_scenario(member.vehicles)
+    sources = {
+        f"L{leg.index}_in0": {"vehicles_per_hour": leg.vehicles_per_hour, "turns": dict(leg.turns)}
+        for leg in member.legs
+    }
+    return replace(
+        base,
+        name=member.member_id,
+        network=str(net_path),
+        approaches=(),
+        source=f"{member.family} seed {member.seed}",
+        source_vehicles_per_hour=sum(leg.vehicles_per_hour for leg in member.legs)
+        / len(member.legs),
+        sources=sources,
+        peak=dict(member.peak),
+        member=to_dict(member),
+    )
+
+
+__all__ = [
+    "CONTROL_KINDS",
+    "LEFT_MODES",
+    "ControlSpec",
+    "Family",
+    "LegSpec",
+    "Member",
+    "family_names",
+    "load_family",
+    "member_id",
+    "member_scenario",
+    "sample_member",
+]
