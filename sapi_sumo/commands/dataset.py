@@ -21,7 +21,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="density level or mean veh/h per approach (repeatable); default: the profile's levels",
     )
     p.add_argument(
-        "--net", default=None, help="any SUMO .net.xml[.gz] instead of the shipped scenarios"
+        "--net",
+        default=None,
+        help="any SUMO .net.xml[.gz] or OpenStreetMap .osm instead of the shipped scenarios",
+    )
+    p.add_argument(
+        "--junction",
+        action="append",
+        default=None,
+        help="with --net: crop around this junction (repeatable; default: the profile's "
+        "selection rule, dataset.select_*)",
+    )
+    p.add_argument(
+        "--crop-radius-m",
+        type=float,
+        default=None,
+        help="with --net: crop to this radius around each junction [200 with --junction]",
     )
     p.add_argument("--workers", type=int, default=None, help="worker processes [all cores]")
     p.add_argument(
@@ -38,10 +53,23 @@ def print_counts(manifest: dict) -> None:
     for key in ("split", "junction_kind", "control", "density", "movement"):
         print(f"  {key:<14} " + ", ".join(f"{k} {v}" for k, v in counts[key].items()))
     print(f"  {'lane change':<14} {counts['lane_change_future']}   stops {counts['stops_future']}")
+    inter = manifest.get("intersections")
+    if inter:
+        nets = inter["networks"]
+        line = ", ".join(f"{split} {len(names)}" for split, names in nets.items())
+        held = f"; held out of training: {len(inter['held_out'])}" if "held_out" in inter else ""
+        print(f"  {'networks':<14} {line} (split by {inter['split_by']}{held})")
+    policy = manifest.get("policy")
+    if policy:
+        before, after = policy["before"], policy["after"]
+        print(
+            f"  {'policy':<14} {before['total']} -> {after['total']} samples, still "
+            f"{before['still']} -> {after['still']}"
+        )
 
 
 def run(args: argparse.Namespace) -> int:
-    from sapi_sumo.config import load_profile, replace
+    from sapi_sumo.config import ConfigError, load_profile, replace
     from sapi_sumo.data.builder import build_dataset
     from sapi_sumo.data.config import dataset_config
     from sapi_sumo.parallel import check_workers
@@ -51,7 +79,16 @@ def run(args: argparse.Namespace) -> int:
     if args.density:
         config = replace(config, densities=tuple(args.density))
     if args.net:
-        config = replace(config, net=str(args.net))
+        config = replace(config, net=str(args.net), family="", members=0)
+    if args.junction:
+        config = replace(config, junctions=tuple(args.junction))
+    if args.crop_radius_m is not None or (args.junction and config.crop_radius_m <= 0):
+        radius = 200.0 if args.crop_radius_m is None else args.crop_radius_m
+        if not radius > 0:
+            raise ConfigError(f"--crop-radius-m: {radius} must be > 0")
+        config = replace(config, crop_radius_m=radius)
+    if (args.junction or args.crop_radius_m is not None) and not config.net:
+        raise ConfigError("--junction / --crop-radius-m: crop a network given with --net")
     data = args.data or Path("data") / Path(args.profile).stem
     if args.workers is not None:
         check_workers(args.workers)

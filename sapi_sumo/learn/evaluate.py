@@ -19,6 +19,8 @@ from torch import nn
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.manifest import DatasetInfo
+from sapi_sumo.data.policy import still_mask
+from sapi_sumo.data.shards import read_split_table
 from sapi_sumo.horizon import STEP_S
 from sapi_sumo.learn.device import resolve_device, to_device
 from sapi_sumo.learn.loss import huber_loss
@@ -73,10 +75,34 @@ def _sort_key(entry: Mapping[str, Any]) -> tuple[int, float]:
     return paper_rank(entry["model"]), ade if math.isfinite(ade) else math.inf
 
 
-def model_results(preds: Mapping[str, Any], label: str) -> dict[str, Any]:
-    """The results.json entry of one model from `predict_split` output."""
+def sample_subsets(
+    dataset: DatasetInfo, split: str, preds: Mapping[str, Any]
+) -> dict[str, np.ndarray]:
+    """Named (N,) masks the report gives the paper's columns for, besides all samples:
+    `moving` (the target moves at least 1 m over its window, data/policy.py's still_mask);
+    on a dataset split by intersection also `seen` (networks its train split holds: test
+    runs of training intersections, in-distribution) and `held_out` (networks it does not)."""
+    out = {"moving": ~still_mask(preds["history"], preds["gt"])}
+    trained_on = dataset.manifest.get("intersections", {}).get("trained_on")
+    if trained_on is not None:
+        table = read_split_table(dataset, split, ["network"])
+        network = np.asarray(table.column("network").to_pylist(), dtype=str)
+        out["seen"] = np.isin(network, np.asarray(trained_on, dtype=str))
+        out["held_out"] = ~out["seen"]
+    return out
+
+
+def model_results(
+    preds: Mapping[str, Any], label: str, subsets: Mapping[str, np.ndarray] | None = None
+) -> dict[str, Any]:
+    """The results.json entry of one model from `predict_split` output; `subsets` (named
+    sample masks, `sample_subsets`) get the paper's metrics of their own."""
     groups = {name: preds[name] for name in BREAKDOWN_COLUMNS}
     config = read_run_config(Path(preds["run_dir"]))
+    subset_metrics = {
+        name: paper_metrics(preds["pred"][mask], preds["gt"][mask])
+        for name, mask in (subsets or {}).items()
+    }
     return {
         "label": label,
         "model": preds["model"],
@@ -88,6 +114,7 @@ def model_results(preds: Mapping[str, Any], label: str) -> dict[str, Any]:
         "metrics": paper_metrics(preds["pred"], preds["gt"]),
         "per_step_error_m": per_step_errors(preds["pred"], preds["gt"]).tolist(),
         "breakdown": breakdown(preds["pred"], preds["gt"], groups),
+        "subsets": subset_metrics,
         "samples_per_s": preds["samples_per_s"],
         "samples_per_s_with_loading": preds["samples_per_s_with_loading"],
     }
@@ -113,6 +140,7 @@ def evaluate_runs(
     labels = _unique_labels(paths)
     entries: list[dict[str, Any]] = []
     all_preds: dict[str, dict[str, Any]] = {}
+    subsets: dict[str, np.ndarray] | None = None
     for path, label in zip(progress(paths, "evaluate", unit="model"), labels, strict=True):
         preds = predict_split(path, dataset, split, dev, batch_size)
         if all_preds and not np.array_equal(
@@ -120,7 +148,9 @@ def evaluate_runs(
         ):
             raise ConfigError(f"{path}: predictions out of order with the other runs")
         all_preds[label] = preds
-        entries.append(model_results(preds, label))
+        if subsets is None:
+            subsets = sample_subsets(dataset, split, preds)
+        entries.append(model_results(preds, label, subsets))
         log.info(
             "%s (%s): 6 s ADE %.3f m, %.0f samples/s",
             label,
@@ -138,8 +168,9 @@ def evaluate_runs(
         "metric_keys": list(METRIC_KEYS),
         "step_s": STEP_S,
         "models": entries,
+        "subsets": {name: int(mask.sum()) for name, mask in (subsets or {}).items()},
     }
     return results, all_preds
 
 
-__all__ = ["evaluate_batches", "evaluate_runs", "model_results"]
+__all__ = ["evaluate_batches", "evaluate_runs", "model_results", "sample_subsets"]

@@ -50,13 +50,14 @@ def _fmt(value: Any, digits: int = 2) -> str:
     return f"{value:.{digits}f}"
 
 
-def markdown_table(models: Sequence[Mapping[str, Any]]) -> str:
-    """The paper-style table: one row per model, in the given order."""
+def markdown_table(models: Sequence[Mapping[str, Any]], subset: str | None = None) -> str:
+    """The paper-style table: one row per model, in the given order; `subset` takes the
+    metrics of that sample subset (`moving`, `seen`, `held_out`) instead of all samples."""
     head = ["model", "run", "trained on"] + [title for _, title in TABLE_COLUMNS]
     head += ["samples", "samples/s"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for entry in models:
-        m = entry["metrics"]
+        m = entry["metrics"] if subset is None else entry["subsets"][subset]
         cells = [entry["title"], f"`{entry['label']}`", str(entry.get("trained_on") or "-")]
         cells += [_fmt(m[key], 3 if key == "miss_rate_2m_6s" else 2) for key, _ in TABLE_COLUMNS]
         cells += [str(m["count"]), _fmt(entry["samples_per_s"], 0)]
@@ -93,6 +94,19 @@ def results_markdown(results: Mapping[str, Any]) -> str:
         markdown_table(models),
         "",
     ]
+    subsets = results.get("subsets", {})
+    if "moving" in subsets:
+        parts += [
+            f"## Moving samples ({subsets['moving']} of {ds['samples']})",
+            "",
+            "The same columns without the windows whose target never moves (less than 1 m over "
+            "its whole 10.8 s window: a queued car that constant velocity gets exactly right).",
+            "",
+            markdown_table(models, "moving"),
+            "",
+        ]
+    if "held_out" in subsets:
+        parts += [generalisation_markdown(models, subsets), ""]
     for grouping in BREAKDOWN_COLUMNS:
         parts += [f"## 6 s ADE (m) by {grouping}", "", _breakdown_table(models, grouping), ""]
     parts += [
@@ -116,4 +130,52 @@ def results_markdown(results: Mapping[str, Any]) -> str:
     return "\n".join(parts) + "\n"
 
 
-__all__ = ["PAPER_TABLE_I", "TABLE_COLUMNS", "json_safe", "markdown_table", "results_markdown"]
+def generalisation_markdown(models: Sequence[Mapping[str, Any]], counts: Mapping[str, int]) -> str:
+    """In-distribution (test runs of networks the dataset trains on) next to held-out
+    networks (none of whose runs is in its train split), with their ratio."""
+    head = [
+        "model",
+        "run",
+        f"seen 6 s ADE (n={counts['seen']})",
+        f"held-out 6 s ADE (n={counts['held_out']})",
+        "held-out / seen",
+        "seen 6 s FDE",
+        "held-out 6 s FDE",
+    ]
+    lines = [
+        "## In-distribution and held-out intersections",
+        "",
+        "The dataset is split by intersection: `seen` are test runs of networks in its train "
+        "split, `held-out` are networks no training run comes from.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for entry in models:
+        seen, held = entry["subsets"]["seen"], entry["subsets"]["held_out"]
+        ratio = (
+            held["ade_6s"] / seen["ade_6s"]
+            if seen["count"] and held["count"] and seen["ade_6s"] > 0
+            else None
+        )
+        cells = [
+            entry["title"],
+            f"`{entry['label']}`",
+            _fmt(seen["ade_6s"]),
+            _fmt(held["ade_6s"]),
+            _fmt(ratio),
+            _fmt(seen["fde_6s"]),
+            _fmt(held["fde_6s"]),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+__all__ = [
+    "PAPER_TABLE_I",
+    "TABLE_COLUMNS",
+    "generalisation_markdown",
+    "json_safe",
+    "markdown_table",
+    "results_markdown",
+]

@@ -88,7 +88,7 @@ def _signalised(junction: Intersection) -> bool:
 
 def select_junctions(graph: LaneGraph, rule: SelectRule) -> list[Intersection]:
     """The junctions to crop around; ConfigError (one line) when none is selectable."""
-    found = {j.junction_id: j for j in find_intersections(graph, min_legs=1)}
+    found = {j.junction_id: j for j in find_intersections(graph, 1, "passenger")}
     if rule.junction_ids:
         picked = []
         for jid in rule.junction_ids:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import random
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -57,7 +57,7 @@ class LegSpec:
     solid_m: float  # solid-line zone before the stop line (no lane changes)
     curve_deg: float  # the far part of the approach bends by this much (0: straight)
     curve_start_m: float
-    vehicles_per_hour: float  # demand entering on this leg at density factor 1
+    vehicles_per_hour: float  # demand entering on this leg at density factor 1 (all lanes)
     turns: Mapping[str, float]  # left / straight / right shares of that demand
 
 
@@ -146,7 +146,7 @@ def sample_member(family: Family, seed: int) -> Member:
                 solid_m=solid,
                 curve_deg=curve,
                 curve_start_m=round(max(left, right, solid) + 15.0 + rng.uniform(0, 40), 3),
-                vehicles_per_hour=float(traffic["vehicles_per_hour"].sample(rng)),
+                vehicles_per_hour=float(traffic["vehicles_per_hour_per_lane"].sample(rng)),
                 turns={
                     "left": left_share,
                     "straight": round(1.0 - left_share - right_share, 3),
@@ -155,8 +155,9 @@ def sample_member(family: Family, seed: int) -> Member:
                 **road_params[road],
             )
         )
-    legs = _fit(legs)
+    legs = _fit(_through_lanes(legs))
     control = _control(family, rng, n_legs)
+    legs = _demand(legs, control.kind, traffic, rng)
     peak: dict[str, float] = {}
     if has("traffic", "peak_share"):
         peak = {k: float(traffic[f"peak_{k}"].sample(rng)) for k in ("gain", "at", "width_s")}
@@ -188,6 +189,57 @@ def _angles(n_legs: int, geo, offset_t) -> tuple[list[float], list[int], str]:
     return [rotation + a for a in angles], [0, 1, 2, 3, 4], "five"
 
 
+def _demand(legs: list[LegSpec], kind: str, traffic: Mapping[str, Any], rng) -> list[LegSpec]:
+    """A leg's demand: its sampled rate per lane times its through lanes, scaled where the
+    control lets fewer through (minor roads at a priority junction, all-way stops, right
+    before left), so that members do not start out jammed."""
+    scale = {
+        "allway_stop": float(traffic["allway_stop_demand"].sample(rng)),
+        "right_before_left": float(traffic["right_before_left_demand"].sample(rng)),
+    }.get(kind, 1.0)
+    minor = float(traffic["minor_demand"].sample(rng)) if kind == "priority" else 1.0
+    return [
+        replace(
+            leg,
+            vehicles_per_hour=round(
+                leg.vehicles_per_hour * leg.lanes_in * scale * (1.0 if leg.major else minor), 3
+            ),
+        )
+        for leg in legs
+    ]
+
+
+def _through_lanes(legs: list[LegSpec]) -> list[LegSpec]:
+    """On a road of two legs, the lanes leaving by one leg are the through lanes arriving
+    by the other (lanes do not end inside the junction); a leg alone keeps its sample."""
+    by_road: dict[int, list[LegSpec]] = {}
+    for leg in legs:
+        by_road.setdefault(leg.road, []).append(leg)
+    out = list(legs)
+    for pair in by_road.values():
+        if len(pair) == 2:
+            a, b = pair
+            out[a.index] = replace(a, lanes_out=b.lanes_in)
+            out[b.index] = replace(b, lanes_out=a.lanes_in)
+    return out
+
+
+def _turn_deg(legs: Sequence[LegSpec], i: int, j: int) -> float:
+    """Turn from approach i into exit j: > 0 left, < 0 right (degrees)."""
+    return (legs[j].angle_deg - legs[i].angle_deg - 180.0 + 180.0) % 360.0 - 180.0
+
+
+def exit_movements(legs: Sequence[LegSpec], i: int) -> dict[int, str]:
+    """Exit leg -> left | straight | right, for approach leg i (the straightest exit within
+    60 degrees is straight; the others turn by their sign)."""
+    turns = {j: _turn_deg(legs, i, j) for j in range(len(legs)) if j != i}
+    straight = min(turns, key=lambda j: abs(turns[j]))
+    out = {j: ("left" if t > 0 else "right") for j, t in turns.items()}
+    if abs(turns[straight]) <= 60.0:
+        out[straight] = "straight"
+    return out
+
+
 MIN_GAP_M = 8.0
 """Pocket starts and the solid-line start closer than this are merged into one node."""
 
@@ -210,8 +262,9 @@ def _fit(legs: list[LegSpec]) -> list[LegSpec]:
     clear_m = round(widest / 2.0 / math.sin(sharpest) + 15.0, 3)
     out = []
     for leg in legs:
-        left = max(leg.left_pocket_m, clear_m) if leg.left_pocket_m else 0.0
-        right = max(leg.right_pocket_m, clear_m) if leg.right_pocket_m else 0.0
+        turns = set(exit_movements(legs, leg.index).values())  # pockets only for turns there are
+        left = max(leg.left_pocket_m, clear_m) if leg.left_pocket_m and "left" in turns else 0.0
+        right = max(leg.right_pocket_m, clear_m) if leg.right_pocket_m and "right" in turns else 0.0
         if left and right and abs(left - right) < MIN_GAP_M:
             right = left
         solid = max(leg.solid_m, clear_m)
@@ -287,6 +340,7 @@ __all__ = [
     "family_names",
     "load_family",
     "member_id",
+    "exit_movements",
     "member_scenario",
     "sample_member",
 ]

@@ -66,7 +66,10 @@ FAMILY_DEFAULTS: dict[str, dict[str, Any]] = {
         "left_green_s": [6, 15],
     },
     "traffic": {
-        "vehicles_per_hour": [250.0, 650.0],
+        "vehicles_per_hour_per_lane": [120.0, 380.0],
+        "minor_demand": [0.3, 0.6],
+        "allway_stop_demand": [0.35, 0.5],
+        "right_before_left_demand": [0.4, 0.6],
         "left_share": [0.05, 0.35],
         "right_share": [0.05, 0.3],
         "peak_share": 0.5,

@@ -37,7 +37,7 @@ from xml.sax.saxutils import quoteattr
 from sapi_sumo.config import ConfigError, to_dict
 from sapi_sumo.io import FolderKind, atomic_write_bytes, atomic_write_json
 from sapi_sumo.sumo.binaries import binary
-from sapi_sumo.sumo.family import LegSpec, Member
+from sapi_sumo.sumo.family import LegSpec, Member, exit_movements
 
 BASE_OPTIONS = (
     "--offset.disable-normalization",
@@ -125,22 +125,6 @@ def lane_roles(leg: LegSpec, s_far: float) -> list[str]:
     if leg.left_pocket_m and s_far <= leg.left_pocket_m + 1e-6:
         roles.append("left")
     return roles
-
-
-def _turn_deg(legs: tuple[LegSpec, ...], i: int, j: int) -> float:
-    """Turn from approach i into exit j: > 0 left, < 0 right (degrees)."""
-    return (legs[j].angle_deg - legs[i].angle_deg - 180.0 + 180.0) % 360.0 - 180.0
-
-
-def exit_movements(legs: tuple[LegSpec, ...], i: int) -> dict[int, str]:
-    """Exit leg -> left | straight | right, for approach leg i (the straightest exit within
-    60 degrees is straight; the others turn by their sign)."""
-    turns = {j: _turn_deg(legs, i, j) for j in range(len(legs)) if j != i}
-    straight = min(turns, key=lambda j: abs(turns[j]))
-    out = {j: ("left" if t > 0 else "right") for j, t in turns.items()}
-    if abs(turns[straight]) <= 60.0:
-        out[straight] = "straight"
-    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -235,13 +219,18 @@ def _widening(up: str, down: str, up_roles: list[str], down_roles: list[str]) ->
 def _junction_connections(legs, i: int, edge: str, roles: list[str]) -> list[str]:
     through = [k for k, r in enumerate(roles) if r == "through"]
     movements = exit_movements(legs, i)
-    has_straight = "straight" in movements.values()
-    right_lanes = [k for k, r in enumerate(roles) if r == "right"] or (
-        through[: max(1, math.ceil(len(through) / 2))] if not has_straight else through[:1]
-    )
-    left_lanes = [k for k, r in enumerate(roles) if r == "left"] or (
-        through[len(through) // 2 :] if not has_straight else through[-1:]
-    )
+    right_lanes = [k for k, r in enumerate(roles) if r == "right"]
+    left_lanes = [k for k, r in enumerate(roles) if r == "left"]
+    if "straight" in movements.values():  # through lanes go straight; the outer ones share
+        right_lanes = right_lanes or through[:1]
+        left_lanes = left_lanes or through[-1:]
+    elif right_lanes and not left_lanes:  # no straight exit: every through lane turns
+        left_lanes = through
+    elif left_lanes and not right_lanes:
+        right_lanes = through
+    else:  # the right half turns right, the left half left (the middle lane both)
+        right_lanes += through[: math.ceil(len(through) / 2)]
+        left_lanes = through[len(through) // 2 :] + left_lanes
     bus = [k for k, r in enumerate(roles) if r == "bus"]
     out = []
     for j, movement in sorted(movements.items()):
@@ -366,7 +355,6 @@ __all__ = [
     "NETWORKS_FOLDER",
     "breakpoints",
     "build_member",
-    "exit_movements",
     "lane_roles",
     "member_digest",
     "member_net_path",

@@ -71,13 +71,16 @@ def movement_of_direction(direction: str) -> str:
     return DIRECTION_TO_MOVEMENT.get(direction, "straight")
 
 
-def find_intersections(graph: LaneGraph, min_legs: int = 3) -> list[Intersection]:
-    """Junctions with at least `min_legs` legs, in the network file's order."""
+def find_intersections(
+    graph: LaneGraph, min_legs: int = 3, vclass: str | None = None
+) -> list[Intersection]:
+    """Junctions with at least `min_legs` legs, in the network file's order; with `vclass`
+    only roads that class may use count (a city's footways and tracks are no legs to a car)."""
     found = []
     for junction in graph.junctions.values():
         if junction.type in ("internal", "dead_end"):
             continue
-        legs = _group_legs(graph, junction)
+        legs = _group_legs(graph, junction, vclass)
         if len(legs) >= min_legs:
             found.append(_intersection(graph, junction, legs))
     return found
@@ -154,10 +157,12 @@ def _angle_diff(a: float, b: float) -> float:
     return abs((a - b + math.pi) % (2 * math.pi) - math.pi)
 
 
-def _group_legs(graph: LaneGraph, junction: Junction) -> list[dict]:
+def _group_legs(graph: LaneGraph, junction: Junction, vclass: str | None = None) -> list[dict]:
     items = []
     for kind, ids in (("in", junction.incoming), ("out", junction.outgoing)):
         for edge_id in ids:
+            if vclass is not None and not graph.allows(edge_id, vclass):
+                continue
             edge = graph.edges[edge_id]
             items.append((kind, edge, _bearing(edge, junction), _outward(edge, junction)))
     legs: list[dict] = []
