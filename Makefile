@@ -19,6 +19,8 @@ RUN      ?= runs/$(MODEL)-$(PROFILE)
 RUNS     ?= runs/*
 REPORT   ?=
 WORKERS  ?=
+FAMILY   ?=
+COUNT    ?= 10
 OVERWRITE ?=
 
 comma := ,
@@ -40,7 +42,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 networks: setup
-	$(PY) -m sapi_sumo networks --png
+	$(PY) -m sapi_sumo networks --png $(if $(FAMILY),--family $(FAMILY) --count $(COUNT))
 
 simulate: setup
 	$(PY) -m sapi_sumo simulate $(scenario_args) $(density_args) $(worker_args)

@@ -159,6 +159,47 @@ def bench_dataset(work: Path) -> dict[str, str]:
     }
 
 
+@bench("variety")
+def bench_variety(work: Path) -> dict[str, str]:
+    """Generation cost per sample of the default profile and of the `diverse` profile (family
+    members: network builds, route demand, split by intersection, sample policy) at 12
+    members, built one after the other here with 2 workers: CPU time of the workers per
+    sample written, and its ratio."""
+    import resource
+
+    from sapi_sumo.config import load_profile
+    from sapi_sumo.data.builder import build_dataset
+    from sapi_sumo.data.config import dataset_config
+
+    def cpu_s() -> float:
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return usage.ru_utime + usage.ru_stime
+
+    figures: dict[str, float] = {}
+    for name, overrides in (("default", []), ("diverse", ["dataset.members=12"])):
+        config = dataset_config(load_profile(name, overrides))
+        before, t0 = cpu_s(), time.perf_counter()
+        manifest = build_dataset(config, work / name, workers=2, profile=name)
+        n = manifest["counts"]["total"]
+        figures[f"{name} wall"] = time.perf_counter() - t0
+        figures[f"{name} ms"] = 1000 * (cpu_s() - before) / n
+        figures[f"{name} n"] = n
+    return {
+        "default profile: samples, CPU ms per sample": (
+            f"{figures['default n']:,}, {figures['default ms']:.2f}"
+        ),
+        "diverse profile, 12 members: samples, CPU ms per sample": (
+            f"{figures['diverse n']:,}, {figures['diverse ms']:.2f}"
+        ),
+        "diverse / default CPU per sample (goal <= 1.3)": (
+            f"{figures['diverse ms'] / figures['default ms']:.2f}"
+        ),
+        "wall time default / diverse (s)": (
+            f"{figures['default wall']:.0f} / {figures['diverse wall']:.0f}"
+        ),
+    }
+
+
 @bench("train")
 def bench_train(work: Path) -> dict[str, str]:
     """Training samples/s per model on CPU (batch 64, this machine's threads), the loader

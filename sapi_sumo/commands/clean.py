@@ -1,7 +1,8 @@
 """`sapi-sumo clean`: remove the outputs sapi-sumo wrote in a checkout, and nothing else.
 
-Candidates are the children of `data/`, `runs/` (and `runs/<group>/`), `reports/`, the
-`tracks/` folder, `frames/` and, in the package's own checkout, the built networks. A folder is removed only when its marker
+Candidates are the children of `data/`, `runs/` (and `runs/<group>/`), `reports/`,
+`networks/families/` and `networks/crops/`, the `tracks/` folder, `frames/` and, in the
+package's own checkout, the built networks. A folder is removed only when its marker
 (or its own files, for folders from before the marker) says sapi-sumo wrote it as that kind
 and it holds nothing else; anything else is left in place and named.
 """
@@ -32,13 +33,24 @@ def _kinds() -> list[FolderKind]:
     from sapi_sumo.data.builder import DATASET_FOLDER
     from sapi_sumo.learn.run_folder import RUN_FOLDER
     from sapi_sumo.report.build import REPORT_FOLDER
+    from sapi_sumo.sumo.family_net import NETWORKS_FOLDER
     from sapi_sumo.sumo.runner import TRACKS_FOLDER
 
-    return [DATASET_FOLDER, RUN_FOLDER, REPORT_FOLDER, TRACKS_FOLDER, FRAMES_FOLDER]
+    return [
+        DATASET_FOLDER,
+        RUN_FOLDER,
+        REPORT_FOLDER,
+        TRACKS_FOLDER,
+        FRAMES_FOLDER,
+        NETWORKS_FOLDER,
+    ]
 
 
 def _candidates(root: Path) -> list[Path]:
     out: list[Path] = [root / "tracks", root / "frames"]
+    for parent in ("networks/families", "networks/crops"):  # `networks --family / --net`
+        if (root / parent).is_dir():
+            out += sorted((root / parent).iterdir())
     for parent in ("data", "runs", "reports"):
         folder = root / parent
         if folder.is_dir():

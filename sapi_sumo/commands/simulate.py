@@ -59,7 +59,7 @@ def run_specs(scenarios, densities, runs, duration_s, out: Path):
 
 def run(args: argparse.Namespace) -> int:
 
-    from sapi_sumo.config import Interrupted, Terminated
+    from sapi_sumo.config import ConfigError, Interrupted, Terminated
     from sapi_sumo.io import claim_folder
     from sapi_sumo.parallel import check_workers
     from sapi_sumo.progress import progress
@@ -68,6 +68,14 @@ def run(args: argparse.Namespace) -> int:
     from sapi_sumo.sumo.scenario import generic_scenario, load_scenario, scenario_names
 
     if args.net:
+        from sapi_sumo.sumo.citynet import is_osm
+
+        if is_osm(args.net):
+            raise ConfigError(
+                f"{args.net}: an OpenStreetMap file; import it first (sapi-sumo networks --net "
+                f"{args.net} writes crops around its junctions), or build a dataset from it "
+                "(sapi-sumo dataset --net)"
+            )
         check_net_file(Path(args.net))
         scenarios = [generic_scenario(Path(args.net))]
     else:
