@@ -107,6 +107,7 @@ def _crops(args: argparse.Namespace) -> int:
     from sapi_sumo.scene.netplot import draw_network_png
     from sapi_sumo.sumo.build import check_net_file, network_stem
     from sapi_sumo.sumo.citynet import (
+        CROP_RECORD,
         SelectRule,
         crop_id,
         crop_network,
@@ -135,8 +136,9 @@ def _crops(args: argparse.Namespace) -> int:
             for junction in picked:
                 name = crop_id(stem, junction.junction_id)
                 path = out / name / f"{name}.net.xml"
-                if args.force or not path.is_file():
-                    crop_network(net, junction, args.radius_m, path)
+                if args.force:
+                    path.with_name(CROP_RECORD).unlink(missing_ok=True)
+                crop_network(net, junction, args.radius_m, path)  # skipped when up to date
                 if args.png:
                     centre = (junction.x_m, junction.y_m)
                     draw_network_png(path, path.with_name(f"{name}.png"), centre)

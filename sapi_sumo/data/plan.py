@@ -64,10 +64,8 @@ class NetworkJob:
         if self.kind == "member":
             assert self.member is not None
             return build_member(self.member, self.out.parent)
-        if self.out.is_file():  # imports and crops: deterministic, built once
-            return self.out
-        if self.kind == "import":
-            return import_osm(Path(self.source), self.out)
+        if self.kind == "import":  # deterministic: built once
+            return self.out if self.out.is_file() else import_osm(Path(self.source), self.out)
         return crop_network(Path(self.source), self.junction, self.radius_m, self.out)
 
 
@@ -120,12 +118,13 @@ def plan(config: DatasetConfig, root: Path) -> list[Task]:
     for split, fraction in zip(SPLITS, config.split_fractions, strict=True):
         if fraction > 0 and not any(t.split == split for t in tasks):
             what = (
-                f"{len({t.group for t in tasks})} network group(s)"
+                f"dataset.split_by: {len({t.group for t in tasks})} network group(s)"
                 if config.split_by == "intersection"
-                else f"{config.runs_per_density} run(s) per (scenario, density)"
+                else f"dataset.runs_per_density: {config.runs_per_density} run(s) per "
+                "(scenario, density)"
             )
             raise ConfigError(
-                f"dataset: {what} leave split {split!r} empty with split_fractions "
+                f"{what} leave split {split!r} empty with split_fractions "
                 f"{list(config.split_fractions)}; use more, or set its fraction to 0"
             )
     return sorted(tasks, key=lambda t: t.spec.run_id)

@@ -34,7 +34,7 @@ def samples_table(task: Task) -> pa.Table:
     run = read_run(spec.out_dir)
     meta, cols = run.meta, run.columns
     graph = read_lane_graph(resolve_network(task.scenario.network))
-    intersections = find_intersections(graph)
+    intersections = find_intersections(graph, vclass="passenger")  # a driver's legs
     junction_xy = centres_xy_m(intersections)
     internal_direction = internal_directions(graph, intersections)
     windows = find_windows(

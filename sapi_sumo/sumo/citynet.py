@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sapi_sumo.config import ConfigError
-from sapi_sumo.io import atomic_write_bytes
+from sapi_sumo.io import atomic_write_bytes, atomic_write_json, read_json
 from sapi_sumo.sumo.binaries import binary, sumo_home
 from sapi_sumo.sumo.intersections import Intersection, find_intersections
 from sapi_sumo.sumo.netreader import LaneGraph
@@ -57,6 +57,7 @@ CROP_OPTIONS = (
     "--no-warnings",
 )
 CONTROLS = ("any", "signalised", "unsignalised")
+CROP_RECORD = "crop.json"
 SIGNAL_TYPES = ("traffic_light", "traffic_light_right_on_red", "traffic_light_unregulated")
 _HEADER = re.compile(rb"<!-- generated on .*?-->\s*", re.DOTALL)
 
@@ -178,15 +179,34 @@ def import_osm(osm_path: Path, out: Path) -> Path:
 
 
 def crop_network(net_path: Path, junction: Intersection, radius_m: float, out: Path) -> Path:
-    """Crop `net_path` to a circle of `radius_m` around `junction`; returns `out`."""
+    """Crop `net_path` to a circle of `radius_m` around `junction`; returns `out`.
+
+    `crop.json` beside it records what was cropped (source, junction, centre, radius); a
+    crop whose record matches is not built again.
+    """
+    record = {
+        "source": str(net_path),
+        "junction": junction.junction_id,
+        "x_m": junction.x_m,
+        "y_m": junction.y_m,
+        "radius_m": radius_m,
+        "legs": junction.n_legs,
+        "sumo_type": junction.sumo_type,
+    }
+    meta = out.with_name(CROP_RECORD)
+    if out.is_file() and read_json(meta) == record:
+        return out
+    meta.unlink(missing_ok=True)
     boundary = _circle(junction.x_m, junction.y_m, radius_m)
     args = ["-s", str(net_path), "--keep-edges.in-boundary", boundary, *CROP_OPTIONS]
     _netconvert(args, out, f"{net_path}: crop around {junction.junction_id}")
+    atomic_write_json(meta, record)
     return out
 
 
 __all__ = [
     "CONTROLS",
+    "CROP_RECORD",
     "OSM_OPTIONS",
     "SelectRule",
     "crop_id",

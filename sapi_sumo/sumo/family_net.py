@@ -47,7 +47,15 @@ BASE_OPTIONS = (
     "--no-warnings",
 )
 NO_CHANGE = "custom1"  # a vehicle class never simulated: lanes it alone may leave are solid
-MEMBER_FILES = ("*.nod.xml", "*.edg.xml", "*.con.xml", "*.net.xml", "member.json", "*.png")
+MEMBER_FILES = (
+    "*.nod.xml",
+    "*.edg.xml",
+    "*.con.xml",
+    "*.net.xml",
+    "member.json",
+    "crop.json",  # sumo/citynet.py: a crop's record
+    "*.png",
+)
 # `networks --family/--net --out DIR`: one folder per member or crop
 NETWORKS_FOLDER = FolderKind("networks", tuple(f"*/{name}" for name in MEMBER_FILES))
 _HEADER = re.compile(rb"<!-- generated on .*?-->\s*", re.DOTALL)
