@@ -270,3 +270,27 @@ def test_family_file_errors_name_the_file_and_key(tmp_path):
     member = sample_member(family, 3)
     assert len(member.legs) == 4 and all(leg.bus_lane for leg in member.legs)
     assert Path(FAMILY.source).name == "urban.toml"
+
+
+def test_member_demand_and_turning_shares_reach_the_routes(built, tmp_path):
+    from sapi_sumo.config import replace
+    from sapi_sumo.sumo.demand import generic_flows
+    from sapi_sumo.sumo.intersections import movement_of_direction
+
+    member, net, graph, _root = built[FEATURES["fixed"]]
+    scenario = replace(member_scenario(member, net), peak={})  # one block per route
+    flows = generic_flows(scenario, net, 1.0, seed=1)
+    for leg in member.legs:
+        own = [f for f in flows if f.from_edge == f"L{leg.index}_in0"]
+        assert sum(f.vehicles_per_hour for f in own) == pytest.approx(leg.vehicles_per_hour)
+        stop = own[0].route[-2]
+        dirs = dict(graph.edges[stop].outgoing)  # exit edge -> SUMO dir at C
+        offered = {movement_of_direction(d) for d in dirs.values()}
+        by_movement: dict[str, float] = {}
+        for f in own:
+            movement = movement_of_direction(dirs[f.route[-1]])
+            by_movement[movement] = by_movement.get(movement, 0.0) + f.vehicles_per_hour
+        total = sum(leg.turns[m] for m in offered)
+        for movement in offered:
+            share = by_movement.get(movement, 0.0) / leg.vehicles_per_hour
+            assert share == pytest.approx(leg.turns[movement] / total, abs=0.02)
