@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from sapi_sumo.data.policy import still_mask
 from sapi_sumo.learn.metrics import paper_metrics
 from sapi_sumo.models.registry import model_title, paper_rank
 from sapi_sumo.report.stats import group_ids, paired_comparison, per_sample_ade, spread
@@ -27,10 +28,9 @@ SUBSETS = ("all", "moving", "leader_30m", "no_leader_30m", "stops_future", "no_s
 
 
 def moving_mask(history_xy_m: np.ndarray, future_xy_m: np.ndarray) -> np.ndarray:
-    """(N,) True where the target moves at least MOVING_M over the 27 steps of its window."""
-    xy = np.concatenate([np.asarray(history_xy_m), np.asarray(future_xy_m)], axis=1)
-    extent = np.linalg.norm(xy - xy[:, :1], axis=-1).max(axis=1)
-    return extent >= MOVING_M
+    """(N,) True where the target moves at least MOVING_M over the 27 steps of its window:
+    not still in the sense of data/policy.py (the one definition, which eval uses too)."""
+    return ~still_mask(history_xy_m, future_xy_m, MOVING_M)
 
 
 def subset_masks(preds: Mapping[str, Any], leader: np.ndarray | None) -> dict[str, np.ndarray]:
