@@ -30,7 +30,7 @@ class DatasetConfig:
     rows_per_group: int = 256
     seed: int = 1
     workers: int = 0  # 0 = all cores
-    net: str = ""  # any .net.xml instead of the shipped scenarios
+    net: str = ""  # any .net.xml[.gz] or .osm instead of the shipped scenarios
     max_samples: Mapping[str, int] = field(default_factory=dict)  # per split; {} = all
     # --- Intersection variety (issue 11): families, city crops, splits, sample policy ---
     family: str = ""  # a family (scenarios/families/<name>.toml) or TOML path: its members
