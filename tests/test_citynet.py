@@ -245,3 +245,27 @@ def test_a_net_without_a_selectable_junction_is_one_line(tmp_path, capsys):
     )
     assert "junction 'b' has 2 leg(s), not an intersection" in capsys.readouterr().err
     assert not (tmp_path / "d").exists()
+
+
+def test_a_dataset_from_an_osm_file_cropped_around_its_junctions(tmp_path):
+    from sapi_sumo.data.builder import build_dataset
+    from sapi_sumo.data.config import DatasetConfig
+
+    osm = tmp_path / "hand.osm"
+    osm.write_text(OSM)
+    config = DatasetConfig(
+        net=str(osm),
+        crop_radius_m=150.0,
+        select_control="signalised",
+        densities=("medium",),
+        runs_per_density=1,
+        split_fractions=(0.0, 0.0, 1.0),
+        warmup_s=30.0,
+        duration_s=16.0,
+    )
+    manifest = build_dataset(config, tmp_path / "d", workers=1, profile="tests")
+    (name,) = manifest["intersections"]["crops"]
+    assert name.startswith("hand-") and manifest["counts"]["total"] > 0
+    assert (tmp_path / "d" / "networks" / "hand" / "hand.net.xml").is_file()  # the import
+    assert (tmp_path / "d" / "networks" / name / f"{name}.net.xml").is_file()
+    assert "u_turn" not in manifest["counts"]["movement"]
