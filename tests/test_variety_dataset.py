@@ -211,7 +211,7 @@ def test_eval_reports_moving_seen_and_held_out_side_by_side(family_data, tmp_pat
     )
     results = json.loads((report / "results.json").read_text())
     subsets = results["models"][0]["subsets"]
-    assert set(subsets) == {"moving", "seen", "held_out"}
+    assert set(subsets) == {"moving", "seen", "held_out", "seen_moving", "held_out_moving"}
     assert subsets["seen"]["count"] + subsets["held_out"]["count"] == results["dataset"]["samples"]
     assert subsets["seen"]["count"] > 0 and subsets["held_out"]["count"] > 0
     md = (report / "results.md").read_text()

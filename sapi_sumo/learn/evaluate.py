@@ -81,7 +81,8 @@ def sample_subsets(
     """Named (N,) masks the report gives the paper's columns for, besides all samples:
     `moving` (the target moves at least 1 m over its window, data/policy.py's still_mask);
     on a dataset split by intersection also `seen` (networks its train split holds: test
-    runs of training intersections, in-distribution) and `held_out` (networks it does not)."""
+    runs of training intersections, in-distribution) and `held_out` (networks it does not),
+    and each of those two on moving samples only (`seen_moving`, `held_out_moving`)."""
     out = {"moving": ~still_mask(preds["history"], preds["gt"])}
     trained_on = dataset.manifest.get("intersections", {}).get("trained_on")
     if trained_on is not None:
@@ -89,6 +90,8 @@ def sample_subsets(
         network = np.asarray(table.column("network").to_pylist(), dtype=str)
         out["seen"] = np.isin(network, np.asarray(trained_on, dtype=str))
         out["held_out"] = ~out["seen"]
+        out["seen_moving"] = out["seen"] & out["moving"]
+        out["held_out_moving"] = out["held_out"] & out["moving"]
     return out
 
 

@@ -141,6 +141,8 @@ def generalisation_markdown(models: Sequence[Mapping[str, Any]], counts: Mapping
         "held-out / seen",
         "seen 6 s FDE",
         "held-out 6 s FDE",
+        f"moving: seen / held-out 6 s ADE (n={counts.get('seen_moving', 0)} / "
+        f"{counts.get('held_out_moving', 0)})",
     ]
     lines = [
         "## In-distribution and held-out intersections",
@@ -158,6 +160,7 @@ def generalisation_markdown(models: Sequence[Mapping[str, Any]], counts: Mapping
             if seen["count"] and held["count"] and seen["ade_6s"] > 0
             else None
         )
+        moving = [entry["subsets"].get(k, {}) for k in ("seen_moving", "held_out_moving")]
         cells = [
             entry["title"],
             f"`{entry['label']}`",
@@ -166,6 +169,7 @@ def generalisation_markdown(models: Sequence[Mapping[str, Any]], counts: Mapping
             _fmt(ratio),
             _fmt(seen["fde_6s"]),
             _fmt(held["fde_6s"]),
+            " / ".join(_fmt(m.get("ade_6s")) for m in moving),
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
