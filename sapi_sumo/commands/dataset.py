@@ -23,7 +23,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--net", default=None, help="any SUMO .net.xml[.gz] instead of the shipped scenarios"
     )
-    p.add_argument("--workers", type=int, default=None, help="worker processes [all cores]")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="worker processes [all cores]; with Ray: tasks at once [the cluster's CPUs]",
+    )
+    p.add_argument(
+        "--backend",
+        default="local",
+        help="local (worker processes) | ray (a Ray cluster: RAY_ADDRESS, --ray-address, "
+        "or a local instance) [local]",
+    )
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        help="the Ray cluster to join (e.g. 10.0.0.5:6379) [RAY_ADDRESS, else a local one]",
+    )
     p.add_argument(
         "--overwrite",
         action="store_true",
@@ -41,11 +57,14 @@ def print_counts(manifest: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sapi_sumo.config import load_profile, replace
+    from sapi_sumo.config import ConfigError, load_profile, replace
     from sapi_sumo.data.builder import build_dataset
     from sapi_sumo.data.config import dataset_config
-    from sapi_sumo.parallel import check_workers
+    from sapi_sumo.parallel import check_backend, check_workers
 
+    check_backend(args.backend, args.ray_address)
+    if args.ray_address and args.backend != "ray":
+        raise ConfigError(f"--ray-address: {args.ray_address} needs --backend ray")
     profile = load_profile(args.profile, args.overrides)
     config = dataset_config(profile)
     if args.density:
@@ -56,7 +75,13 @@ def run(args: argparse.Namespace) -> int:
     if args.workers is not None:
         check_workers(args.workers)
     manifest = build_dataset(
-        config, data, overwrite=args.overwrite, workers=args.workers, profile=str(args.profile)
+        config,
+        data,
+        overwrite=args.overwrite,
+        workers=args.workers,
+        profile=str(args.profile),
+        backend=args.backend,
+        ray_address=args.ray_address,
     )
     print_counts(manifest)
     print(f"dataset: {data}")

@@ -1,9 +1,15 @@
-"""`sapi-sumo train`: train one model on a dataset folder; writes a run folder."""
+"""`sapi-sumo train`: train one model on a dataset folder; writes a run folder.
+
+Under torchrun (`make train NPROC=N`) every process runs this command; rank 0 logs, shows
+progress and prints the result, the others stay quiet unless something fails.
+"""
 
 from __future__ import annotations
 
 import argparse
 import logging
+import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +22,14 @@ log = logging.getLogger(__name__)
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", default="sapi", help="a registered model name [sapi]")
-    p.add_argument("--run", type=Path, default=None, help="run folder [runs/<model>-<profile>]")
+    p.add_argument(
+        "--run",
+        "--run-dir",  # under torchrun: its parser takes `--run` for its own `--run-path`
+        dest="run",
+        type=Path,
+        default=None,
+        help="run folder [runs/<model>-<profile>]",
+    )
     add_train_options(p)
 
 
@@ -79,16 +92,38 @@ def train_one(args: argparse.Namespace, name: str, run_dir: Path) -> dict:
     )
 
 
+def is_main_process() -> bool:
+    """Rank 0 of a torchrun job, or a plain run."""
+    return os.environ.get("RANK", "0") == "0"
+
+
+def quiet_other_ranks() -> None:
+    """Ranks > 0 of a torchrun job: warnings and errors only, no progress bars."""
+    if not is_main_process():
+        logging.getLogger().setLevel(logging.WARNING)
+        os.environ["SAPI_SUMO_PROGRESS"] = "off"
+
+
 def report(summary: dict) -> None:
+    if not is_main_process():
+        return
     state = "already trained, kept" if summary.get("skipped") else "trained"
+    rate = summary.get("train_samples_per_s", math.nan)
+    speed = f"; {rate:,.0f} training samples/s" if math.isfinite(rate) else ""
     print(
         f"run: {summary['run_dir']}  ({state}; best val 6 s ADE "
-        f"{summary.get('best_val_ade_6s'):.3f} m at epoch {summary.get('best_epoch')})"
+        f"{summary.get('best_val_ade_6s'):.3f} m at epoch {summary.get('best_epoch')}{speed})"
     )
 
 
 def run(args: argparse.Namespace) -> int:
+    from sapi_sumo.learn.distributed import MainRankError
+
+    quiet_other_ranks()
     model_settings(args, args.model)
     run_dir = args.run or Path("runs") / f"{args.model}-{Path(args.profile).stem}"
-    report(train_one(args, args.model, run_dir))
+    try:
+        report(train_one(args, args.model, run_dir))
+    except MainRankError:
+        return 2  # rank 0 prints the message
     return 0

@@ -8,24 +8,38 @@ renamed when complete (shards.py). The manifest is written last, from the shards
 ends with the manifest an uninterrupted build writes. `DATA/config.json` pins the config:
 another config into the same folder is refused unless `overwrite` is given, and even then
 only files this tool wrote there are replaced (io.py).
+
+`backend="ray"` runs the same tasks on Ray (parallel.py), on machines that need not see
+DATA: a task builds its run in a scratch folder of its own machine and returns the files
+(`shard_files`); this process writes them into DATA atomically (`land_shard`), so the
+folder ends byte for byte as the local backend leaves it.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
-from sapi_sumo.config import ConfigError, Interrupted, Terminated, to_dict
+from sapi_sumo.config import ConfigError, Interrupted, Terminated, replace, to_dict
 from sapi_sumo.data.config import DatasetConfig
 from sapi_sumo.data.manifest import build_manifest
 from sapi_sumo.data.plan import Task, plan
 from sapi_sumo.data.samples import samples_table
 from sapi_sumo.data.schema import SPLITS
 from sapi_sumo.data.shards import shard_entry, trim, write_shard
-from sapi_sumo.io import FolderKind, atomic_write_json, claim_folder, read_json
-from sapi_sumo.parallel import check_workers, run_tasks
+from sapi_sumo.io import (
+    FolderKind,
+    atomic_write,
+    atomic_write_bytes,
+    atomic_write_json,
+    claim_folder,
+    read_json,
+)
+from sapi_sumo.parallel import check_backend, check_workers, run_tasks
 from sapi_sumo.progress import progress
 from sapi_sumo.sumo.binaries import sumo_version
 from sapi_sumo.sumo.build import resolve_network
@@ -65,6 +79,46 @@ def build_shard(task: Task) -> dict:
     return shard_entry(task, task.shard_path)
 
 
+def shard_files(task: Task) -> dict[str, bytes]:
+    """`build_shard` in a scratch folder of the machine it runs on; returns what it wrote
+    there, {path relative to DATA: bytes}: the shard and the run's tracks files."""
+    with tempfile.TemporaryDirectory(prefix="sapi-task-") as scratch:
+        here = replace(task, root=Path(scratch))
+        build_shard(here)
+        paths = [here.shard_path, *(here.spec.out_dir / name for name in RUN_FILES)]
+        return {str(p.relative_to(scratch)): p.read_bytes() for p in paths}
+
+
+def land_shard(task: Task, files: dict[str, bytes]) -> dict:
+    """Write the files of `shard_files` into DATA, each atomically: the tracks folder
+    first (kept if a finished one is there), then the shard; returns its manifest entry."""
+    tracks = task.spec.out_dir
+    if not (tracks / "run.json").is_file():
+
+        def write_folder(tmp: Path) -> None:
+            tmp.mkdir()
+            for name in RUN_FILES:
+                (tmp / name).write_bytes(files[str((tracks / name).relative_to(task.root))])
+
+        atomic_write(tracks, write_folder)
+    atomic_write_bytes(task.shard_path, files[str(task.shard_path.relative_to(task.root))])
+    return shard_entry(task, task.shard_path)
+
+
+def _finish(
+    todo: list[Task], workers: int | None, backend: str, ray_address: str | None
+) -> Iterator[dict]:
+    """The manifest entry of every task as it finishes, on the chosen backend."""
+    if backend == "local":
+        for _index, entry in run_tasks(build_shard, todo, check_workers(workers)):
+            yield entry
+        return
+    for index, files in run_tasks(
+        shard_files, todo, workers, backend=backend, ray_address=ray_address
+    ):
+        yield land_shard(todo[index], files)
+
+
 def build_dataset(
     config: DatasetConfig,
     root: Path,
@@ -73,18 +127,25 @@ def build_dataset(
     overwrite: bool = False,
     workers: int | None = None,
     profile: str = "",
+    backend: str = "local",
+    ray_address: str | None = None,
 ) -> dict:
     """Build (or finish) the dataset in `root`; returns the manifest.
 
     Everything is checked before anything is written: the config, every scenario and
     network, the split sizes and the folder (new, empty, or a dataset folder of this tool).
     `overwrite` replaces a dataset made with another config, deleting only the files this
-    tool wrote there; it never touches a folder that holds anything else.
+    tool wrote there; it never touches a folder that holds anything else. `backend` is
+    "local" (worker processes) or "ray" (`ray_address`, RAY_ADDRESS or a local instance);
+    both give the same bytes.
     """
     root = Path(root)
+    check_backend(backend, ray_address)
     resolved = {"dataset": to_dict(config), "profile": profile}
     tasks = plan(config, root)
-    workers = check_workers(workers if workers is not None else (config.workers or None))
+    workers = workers if workers is not None else (config.workers or None)
+    if workers is not None:
+        check_workers(workers)
     for network in sorted({t.scenario.network for t in tasks}):
         resolve_network(network)  # a broken network fails here, before the folder is touched
     t0 = time.perf_counter()
@@ -95,15 +156,16 @@ def build_dataset(
         entries = [shard_entry(t, t.shard_path) for t in done]
         bar = progress(total=len(tasks), initial=len(done), desc="dataset", unit="run")
         try:
-            for _index, entry in run_tasks(build_shard, todo, workers):
+            for entry in _finish(todo, workers, backend, ray_address):
                 entries.append(entry)
                 bar.update(1)
                 bar.set_postfix_str(f"{entry['run_id']}: {entry['rows']} samples")
         except KeyboardInterrupt as exc:
             claim.remove_temp_files()  # the workers are gone; their half-written files too
             stop = Terminated if isinstance(exc, Terminated) else Interrupted
+            kept = sum(t.shard_path.is_file() for t in tasks)  # whole files: atomic writes
             raise stop(
-                f"{root}: {len(entries)} of {len(tasks)} shards finished and kept; "
+                f"{root}: {kept} of {len(tasks)} shards finished and kept; "
                 "run the same command again to finish"
             ) from exc
         finally:
@@ -146,4 +208,4 @@ def _pin_config(claim, resolved: dict, overwrite: bool) -> dict:
     return wanted
 
 
-__all__ = ["DATASET_FOLDER", "build_dataset", "build_shard"]
+__all__ = ["DATASET_FOLDER", "build_dataset", "build_shard", "land_shard", "shard_files"]

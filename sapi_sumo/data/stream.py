@@ -9,6 +9,10 @@
 The unit of reading is one Parquet row group of one shard. Per epoch the (shard, row group)
 units are shuffled with a generator seeded by (seed, epoch), dealt out round-robin to the
 DataLoader workers, and each worker shuffles rows within a buffer of a few row groups.
+Under DDP (`rank`, `world_size`) the shuffled units are first dealt round-robin to the
+ranks, then to each rank's workers: every sample comes once per epoch across all ranks, and
+the split depends only on (seed, epoch, world size, workers). Ranks may end an epoch with
+different batch counts; `steps_per_epoch()` is the largest, which every rank can compute.
 
 `index` is a sample's position in its split: shards in manifest order, rows in file order.
 `shards.read_split_table(info, split, columns)` returns rows in that same order, so
@@ -77,10 +81,15 @@ class ShardStream(IterableDataset):
         workers: int = 0,
         buffer_groups: int = DEFAULT_BUFFER_GROUPS,
         drop_last: bool = False,
+        rank: int = 0,
+        world_size: int = 1,
     ) -> None:
         super().__init__()
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        if not 0 <= rank < world_size:
+            raise ValueError(f"rank {rank} must be in [0, world_size={world_size})")
+        self.rank, self.world_size = int(rank), int(world_size)
         self.info, self.split, self.batch_size = info, split, int(batch_size)
         self.shuffle, self.seed, self.epoch = shuffle, int(seed), int(epoch)
         self.workers, self.buffer_groups, self.drop_last = int(workers), buffer_groups, drop_last
@@ -99,19 +108,28 @@ class ShardStream(IterableDataset):
         """Select the shuffle of `epoch` (call before iterating; workers see it at iter())."""
         self.epoch = int(epoch)
 
-    def _worker_units(self, worker: int, num_workers: int) -> list[tuple[int, int, int, int]]:
+    def _worker_units(
+        self, worker: int, num_workers: int, rank: int | None = None
+    ) -> list[tuple[int, int, int, int]]:
         order = np.arange(len(self.units))
         if self.shuffle:
             order = np.random.default_rng([self.seed, self.epoch]).permutation(len(self.units))
-        return [self.units[i] for i in order[worker::num_workers]]
+        mine = order[(self.rank if rank is None else rank) :: self.world_size]
+        return [self.units[i] for i in mine[worker::num_workers]]
 
-    def num_batches(self, num_workers: int | None = None) -> int:
-        """Batches per epoch with `num_workers` DataLoader workers (default: self.workers)."""
+    def num_batches(self, num_workers: int | None = None, rank: int | None = None) -> int:
+        """Batches per epoch of `rank` (default: this one) with `num_workers` DataLoader
+        workers (default: self.workers)."""
         k = max(1, self.workers if num_workers is None else num_workers)
-        per_worker = [sum(u[3] for u in self._worker_units(w, k)) for w in range(k)]
+        per_worker = [sum(u[3] for u in self._worker_units(w, k, rank)) for w in range(k)]
         if self.drop_last:
             return sum(rows // self.batch_size for rows in per_worker)
         return sum(math.ceil(rows / self.batch_size) for rows in per_worker)
+
+    def steps_per_epoch(self) -> int:
+        """Batches of the busiest rank this epoch: the steps every rank takes (len(self)
+        in one process)."""
+        return max(self.num_batches(rank=r) for r in range(self.world_size))
 
     def __len__(self) -> int:
         return self.num_batches()
@@ -122,7 +140,9 @@ class ShardStream(IterableDataset):
             (0, 1) if worker_info is None else (worker_info.id, worker_info.num_workers)
         )
         units = self._worker_units(worker, num_workers)
-        rng = np.random.default_rng([self.seed, self.epoch, worker, 1])
+        # rank 0 (and a single process) keeps the seeds it always had
+        stream_id = worker + self.rank * num_workers
+        rng = np.random.default_rng([self.seed, self.epoch, stream_id, 1])
         shards = self.info.split_shards(self.split)
         files: dict[int, pq.ParquetFile] = {}
         pending: list[dict[str, np.ndarray]] = []
@@ -161,10 +181,13 @@ def make_loader(
     epoch: int = 0,
     drop_last: bool = False,
     pin_memory: bool = False,
+    rank: int = 0,
+    world_size: int = 1,
 ) -> DataLoader:
     """A DataLoader over `ShardStream` that yields whole batches (batch_size=None).
 
-    Call `loader.dataset.set_epoch(e)` before each epoch for a new shuffle.
+    Call `loader.dataset.set_epoch(e)` before each epoch for a new shuffle. `rank` and
+    `world_size` pick this DDP rank's part of the split.
     """
     stream = ShardStream(
         dataset,
@@ -175,6 +198,8 @@ def make_loader(
         epoch=epoch,
         workers=workers,
         drop_last=drop_last,
+        rank=rank,
+        world_size=world_size,
     )
     return DataLoader(
         stream,

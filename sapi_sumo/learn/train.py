@@ -7,6 +7,11 @@ cosine decay (`lr_at`, a pure function of the step); Huber loss on per-step disp
 (loss.py); early stopping on validation 6 s ADE. The shuffle of each epoch is a function of
 (seed, epoch), so a resumed run sees the same batches as an uninterrupted one, and with the
 RNG state in the checkpoint it continues bit for bit.
+
+Under torchrun the same loop runs in every process with DistributedDataParallel
+(distributed.py): each rank trains on its part of the split, rank 0 alone writes the run
+folder; `train.batch_size` is the global batch. Checkpoints hold the plain model's state,
+so a run started in one process resumes under torchrun and back.
 """
 
 from __future__ import annotations
@@ -15,13 +20,14 @@ import logging
 import math
 import time
 from collections.abc import Iterable, Mapping
+from contextlib import ExitStack
 from dataclasses import dataclass
-from itertools import islice
 from pathlib import Path
 from typing import Any, cast
 
 import torch
 from torch import nn
+from torch.utils.data import DataLoader
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.manifest import DatasetInfo, open_dataset
@@ -29,6 +35,7 @@ from sapi_sumo.data.stream import ShardStream, make_loader
 from sapi_sumo.io import claim_folder
 from sapi_sumo.learn.checkpoint import capture_rng, load_checkpoint, restore_rng, save_checkpoint
 from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
+from sapi_sumo.learn.distributed import ONE_PROCESS, Ranks
 from sapi_sumo.learn.evaluate import evaluate_batches
 from sapi_sumo.learn.loss import huber_loss
 from sapi_sumo.learn.run_folder import (
@@ -57,6 +64,8 @@ class Progress:
     best_epoch: int = 0
     finished: bool = False
     early_stopped: bool = False
+    train_s: float = 0.0  # in training steps, this call (not saved)
+    samples: int = 0  # trained on, this call (not saved)
 
 
 def train(
@@ -87,29 +96,35 @@ def train(
     """
     run_dir = Path(run_dir)
     dataset = open_dataset(data_dir)
-    device = resolve_device(config.device)
+    ranks = Ranks.from_env()
+    ranks.check_batch(config.batch_size)
+    device = ranks.device(resolve_device(config.device))
     threads = torch.get_num_threads()
     if config.num_threads:
         torch.set_num_threads(config.num_threads)
     try:
         seed_everything(config.seed)
         model = create_model(model_name, raster_hw=dataset.raster_hw, **dict(model_kwargs or {}))
-        _check_splits(dataset, model.requires_training)
+        _check_splits(dataset, model.requires_training, ranks)
         resolved = resolved_config(model.config, config, dataset, profile_source)
         scratch = ("config.json", "metrics.csv", "curves.png")
-        with claim_folder(run_dir, RUN_FOLDER, scratch=scratch) as claim:
-            mode = prepare_run_folder(claim, resolved, resume, overwrite)
+        with ranks.group(device), ExitStack() as held:
+
+            def open_run() -> str:  # rank 0 only: the claim is held until the run ends
+                claim = held.enter_context(claim_folder(run_dir, RUN_FOLDER, scratch=scratch))
+                return prepare_run_folder(claim, resolved, resume, overwrite)
+
+            mode = ranks.from_main(open_run)
             if mode == "finished":
                 log.info("%s: already trained with this config; kept", run_dir)
-                state = load_checkpoint(run_dir / "checkpoint_last.pt")
-                done = Progress(state["step"], state["epoch"], state["best_metric"])
-                done.best_epoch, done.finished = state["extra"].get("best_epoch", 0), True
-                return _summary(run_dir, model_name, done, skipped=True)
+                return ranks.from_main(lambda: _finished_summary(run_dir, model_name))
             if not model.requires_training:
-                return _write_untrained_run(dataset, run_dir, model, config, device, resolved)
+                return ranks.from_main(
+                    lambda: _write_untrained_run(dataset, run_dir, model, config, device, resolved)
+                )
             return _fit(
                 dataset, run_dir, model, config, device, resolved, mode == "resume",
-                stop_after_epoch,
+                stop_after_epoch, ranks,
             )  # fmt: skip
     finally:
         torch.set_num_threads(threads)  # the caller's setting, whatever this run used
@@ -124,38 +139,32 @@ def _fit(
     resolved: dict[str, Any],
     resume: bool,
     stop_after_epoch: int | None,
+    ranks: Ranks,
 ) -> dict[str, Any]:
     """The training loop: epochs of optimiser steps, validation, checkpoints, early stop."""
     model.to(device)
-    train_loader = make_loader(
-        dataset, "train", config.batch_size, shuffle=True, seed=config.seed,
-        workers=config.workers, pin_memory=device.type == "cuda",
-    )  # fmt: skip
-    stream = cast(ShardStream, train_loader.dataset)
-    # With several workers an epoch's batch count can vary by a partial batch; the schedule
-    # uses epoch 1's count (lr_at clamps past the end).
-    stream.set_epoch(1)
-    batches = len(stream)
-    if config.max_train_batches_per_epoch:
-        batches = min(batches, config.max_train_batches_per_epoch)
+    net = ranks.wrap(model, device)  # what trains: DDP around `model` under torchrun
+    train_loader, stream, batches = _train_loader(dataset, config, device, ranks)
     total_steps = config.epochs * batches
     optimizer = torch.optim.AdamW(
         model.parameters(), lr=config.lr, weight_decay=config.weight_decay
     )
     scaler = torch.amp.GradScaler(device.type, enabled=config.amp and device.type == "cuda")
 
-    def validate() -> dict[str, float]:
-        return _validate(dataset, model, config, device)
+    def validate() -> dict[str, float]:  # on rank 0; every rank gets the numbers
+        return ranks.from_main(lambda: _validate(dataset, model, config, device))
 
     def checkpoint(name: str, state: Progress, with_optimizer: bool) -> None:
-        _save(run_dir / name, model, optimizer if with_optimizer else None, scaler, config,
-              total_steps, resolved, state)  # fmt: skip
+        if ranks.is_main:
+            _save(run_dir / name, model, optimizer if with_optimizer else None, scaler,
+                  config, total_steps, resolved, state)  # fmt: skip
 
     if resume:
-        state, rows = _resume(run_dir, dataset, model, optimizer, scaler, config)
+        state, rows = _resume(run_dir, dataset, model, optimizer, scaler, config, ranks)
     else:
         state, rows = Progress(), [_row(0, 0, 0.0, math.nan, 0.0, validate())]
-        write_metrics(run_dir, rows)
+        if ranks.is_main:
+            write_metrics(run_dir, rows)
         log.info("epoch 0 (untrained): val loss %.3f, ADE 6 s %.3f m",
                  rows[0]["val_loss"], rows[0]["val_ade_6s"])  # fmt: skip
     while not state.finished and state.epoch < config.epochs:
@@ -163,31 +172,62 @@ def _fit(
         epoch = state.epoch
         stream.set_epoch(epoch)
         started = time.perf_counter()
-        count = min(batches, len(stream))
-        bar = progress(islice(train_loader, count), f"epoch {epoch}/{config.epochs}",
+        count = min(batches, stream.steps_per_epoch())
+        bar = progress(ranks.lockstep(train_loader, count), f"epoch {epoch}/{config.epochs}",
                        total=count, unit="batch", leave=False)  # fmt: skip
         state.step, train_loss, lr = train_epoch(
-            model, bar, optimizer, scaler, config, step=state.step, total_steps=total_steps
-        )
+            net, bar, optimizer, scaler, config, step=state.step, total_steps=total_steps,
+            ranks=ranks,
+        )  # fmt: skip
+        state.train_s += time.perf_counter() - started
+        state.samples += min(count * config.batch_size, stream.rows)
         evaluated = epoch % config.eval_every_epochs == 0 or epoch == config.epochs
         val = validate() if evaluated else {}
         rows.append(_row(epoch, state.step, lr, train_loss, time.perf_counter() - started, val))
         _log_epoch(rows[-1], config.epochs)
-        if evaluated and val["val_ade_6s"] < state.best_ade:
-            state.best_ade, state.best_epoch = val["val_ade_6s"], epoch
-            checkpoint("checkpoint_best.pt", state, with_optimizer=False)
-        patience = config.early_stopping_patience
-        state.early_stopped = bool(patience) and epoch - state.best_epoch >= patience
-        state.finished = state.early_stopped or epoch >= config.epochs
-        checkpoint("checkpoint_last.pt", state, with_optimizer=True)
-        write_metrics(run_dir, rows)
-        write_curves(run_dir, rows)
-        if state.early_stopped:
-            log.info("early stop: no better val ADE for %d epochs (best %.3f m at epoch %d)",
-                     epoch - state.best_epoch, state.best_ade, state.best_epoch)  # fmt: skip
+        _end_epoch(state, val, config, checkpoint)
+        if ranks.is_main:
+            write_metrics(run_dir, rows)
+            write_curves(run_dir, rows)
         if stop_after_epoch is not None and epoch >= stop_after_epoch:
             break
+    ranks.barrier()  # every rank returns once rank 0 has written the last checkpoint
     return _summary(run_dir, str(model.config["name"]), state)
+
+
+def _train_loader(
+    dataset: DatasetInfo, config: TrainConfig, device: torch.device, ranks: Ranks
+) -> tuple[DataLoader, ShardStream, int]:
+    """This rank's train loader, its stream, and the steps of an epoch (the same on every
+    rank: the busiest rank's batches, at most max_train_batches_per_epoch)."""
+    loader = make_loader(
+        dataset, "train", ranks.check_batch(config.batch_size), shuffle=True,
+        seed=config.seed, workers=config.workers, pin_memory=device.type == "cuda",
+        rank=ranks.rank, world_size=ranks.world_size,
+    )  # fmt: skip
+    stream = cast(ShardStream, loader.dataset)
+    # With several workers an epoch's batch count can vary by a partial batch; the schedule
+    # uses epoch 1's count (lr_at clamps past the end).
+    stream.set_epoch(1)
+    batches = stream.steps_per_epoch()
+    if config.max_train_batches_per_epoch:
+        batches = min(batches, config.max_train_batches_per_epoch)
+    return loader, stream, batches
+
+
+def _end_epoch(state: Progress, val: dict, config: TrainConfig, checkpoint) -> None:
+    """Best epoch, early stop and the epoch's checkpoints (written by rank 0)."""
+    epoch = state.epoch
+    if val and val["val_ade_6s"] < state.best_ade:
+        state.best_ade, state.best_epoch = val["val_ade_6s"], epoch
+        checkpoint("checkpoint_best.pt", state, with_optimizer=False)
+    patience = config.early_stopping_patience
+    state.early_stopped = bool(patience) and epoch - state.best_epoch >= patience
+    state.finished = state.early_stopped or epoch >= config.epochs
+    checkpoint("checkpoint_last.pt", state, with_optimizer=True)
+    if state.early_stopped:
+        log.info("early stop: no better val ADE for %d epochs (best %.3f m at epoch %d)",
+                 epoch - state.best_epoch, state.best_ade, state.best_epoch)  # fmt: skip
 
 
 def train_epoch(
@@ -199,10 +239,13 @@ def train_epoch(
     *,
     step: int,
     total_steps: int,
+    ranks: Ranks = ONE_PROCESS,
 ) -> tuple[int, float, float]:
     """One pass over `batches`; returns (step after it, mean train loss, last lr).
 
     The device is the model's; AMP (float16 autocast + loss scaling) is on when the scaler is.
+    Under DDP each rank's loss is weighted so that the averaged gradient is that of the
+    step's mean loss over every rank's samples, and that mean is the loss reported.
     """
     device = next(model.parameters()).device
     model.train()
@@ -216,6 +259,10 @@ def train_epoch(
             pred = model(raster, history)  # (B, 15, 2) metres
         loss = huber_loss(pred.float(), future, config.huber_delta_m)
         optimizer.zero_grad(set_to_none=True)
+        shown = None
+        if ranks.distributed:
+            weight, shown = ranks.step_weight(loss.detach(), batch)
+            loss = loss * weight
         scaler.scale(loss).backward()
         if config.grad_clip:
             scaler.unscale_(optimizer)  # clip the true gradients, not the scaled ones
@@ -223,7 +270,7 @@ def train_epoch(
         scaler.step(optimizer)
         scaler.update()
         step += 1
-        loss_sum, count = loss_sum + loss.item(), count + 1
+        loss_sum, count = loss_sum + (loss.item() if shown is None else shown), count + 1
         if hasattr(batches, "set_postfix"):  # a progress bar
             batches.set_postfix(loss=f"{loss_sum / count:.3f}", lr=f"{lr:.2e}")
     return step, loss_sum / max(count, 1), lr
@@ -233,13 +280,19 @@ def train_epoch(
 # The pieces of the loop
 
 
-def _check_splits(dataset: DatasetInfo, trains: bool) -> None:
+def _check_splits(dataset: DatasetInfo, trains: bool, ranks: Ranks) -> None:
     for split in ("train", "val") if trains else ("val",):
         if dataset.split_rows(split) == 0:
             raise ConfigError(
                 f"{dataset.root / 'manifest.json'}: the {split} split has no samples; "
                 "nothing to train or validate on"
             )
+    groups = len(ShardStream(dataset, "train", 1, shuffle=False).units) if trains else 0
+    if ranks.distributed and groups < ranks.world_size:
+        raise ConfigError(
+            f"{dataset.root / 'manifest.json'}: the train split has {groups} row groups, "
+            f"fewer than the {ranks.world_size} processes; use fewer processes"
+        )
 
 
 def _validate(
@@ -304,13 +357,21 @@ def _save(
     )
 
 
-def _resume(run_dir, dataset, model, optimizer, scaler, config) -> tuple[Progress, list[dict]]:
-    """Model, optimiser, scaler and RNG as the last checkpoint left them."""
-    saved = load_checkpoint(
-        run_dir / "checkpoint_last.pt",
-        expected_model=str(model.config["name"]),
-        expected_raster_shape=dataset.raster_shape,
-    )
+def _resume(
+    run_dir, dataset, model, optimizer, scaler, config, ranks
+) -> tuple[Progress, list[dict]]:
+    """Model, optimiser, scaler and RNG as the last checkpoint left them (read by rank 0,
+    sent to every rank: the run folder need not be on every machine)."""
+
+    def read() -> tuple[dict, list[dict]]:
+        saved = load_checkpoint(
+            run_dir / "checkpoint_last.pt",
+            expected_model=str(model.config["name"]),
+            expected_raster_shape=dataset.raster_shape,
+        )
+        return saved, read_metrics(run_dir)
+
+    saved, rows = ranks.from_main(read)
     model.load_state_dict(saved["model"])
     optimizer.load_state_dict(saved["optimizer"])
     scaler.load_state_dict(saved["extra"].get("scaler") or scaler.state_dict())
@@ -321,7 +382,7 @@ def _resume(run_dir, dataset, model, optimizer, scaler, config) -> tuple[Progres
     state.finished = bool(extra["finished"]) and (
         state.early_stopped or state.epoch >= config.epochs
     )
-    rows = [r for r in read_metrics(run_dir) if r["epoch"] <= state.epoch]
+    rows = [r for r in rows if r["epoch"] <= state.epoch]
     log.info("resuming %s at epoch %d, step %d", run_dir, state.epoch, state.step)
     return state, rows
 
@@ -340,6 +401,13 @@ def _write_untrained_run(dataset, run_dir, model, config, device, resolved) -> d
     return _summary(run_dir, str(model.config["name"]), state)
 
 
+def _finished_summary(run_dir: Path, model_name: str) -> dict[str, Any]:
+    state = load_checkpoint(run_dir / "checkpoint_last.pt")
+    done = Progress(state["step"], state["epoch"], state["best_metric"])
+    done.best_epoch, done.finished = state["extra"].get("best_epoch", 0), True
+    return _summary(run_dir, model_name, done, skipped=True)
+
+
 def _summary(run_dir: Path, model: str, state: Progress, skipped: bool = False) -> dict:
     return {
         "run_dir": str(run_dir),
@@ -350,6 +418,8 @@ def _summary(run_dir: Path, model: str, state: Progress, skipped: bool = False) 
         "best_val_ade_6s": state.best_ade,
         "finished": state.finished,
         "skipped": skipped,
+        # global samples (batches x train.batch_size) per second of training steps, this call
+        "train_samples_per_s": state.samples / state.train_s if state.train_s else math.nan,
     }
 
 
