@@ -20,14 +20,21 @@ RUNS     ?= runs/*
 REPORT   ?=
 WORKERS  ?=
 OVERWRITE ?=
+# Scaling out (README "Scaling out"): BACKEND=ray builds on Ray (RAY_ADDRESS joins a cluster,
+# else a local instance starts); NPROC=N trains in N processes on this machine (torchrun, DDP).
+BACKEND  ?=
+NPROC    ?=
+GPU_DATA ?= data/paper
 
 comma := ,
 density_args  = $(foreach d,$(subst $(comma), ,$(DENSITY)),--density $(d))
 scenario_args = $(if $(NET),--net $(NET),$(foreach s,$(subst $(comma), ,$(SCENARIO)),--scenario $(s)))
 worker_args   = $(if $(WORKERS),--workers $(WORKERS))
 overwrite_arg = $(if $(OVERWRITE),--overwrite)
+backend_arg   = $(if $(BACKEND),--backend $(BACKEND))
+train_launch  = $(if $(NPROC),$(PY) -m torch.distributed.run --standalone --nproc_per_node=$(NPROC),$(PY))
 
-.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval table demo test lint bench clean
+.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval table demo test lint bench gpu-check clean
 
 setup: $(VENV)/.installed
 
@@ -46,7 +53,7 @@ simulate: setup
 	$(PY) -m sapi_sumo simulate $(scenario_args) $(density_args) $(worker_args)
 
 dataset: setup
-	$(PY) -m sapi_sumo dataset --profile $(PROFILE) --data $(DATA) $(density_args) $(if $(NET),--net $(NET)) $(worker_args) $(overwrite_arg)
+	$(PY) -m sapi_sumo dataset --profile $(PROFILE) --data $(DATA) $(density_args) $(if $(NET),--net $(NET)) $(worker_args) $(backend_arg) $(overwrite_arg)
 
 dataset-stats: setup
 	$(PY) -m sapi_sumo dataset-stats --data $(DATA)
@@ -55,7 +62,7 @@ verify: setup
 	$(PY) -m sapi_sumo verify --data $(DATA)
 
 train: setup
-	$(PY) -m sapi_sumo train --model $(MODEL) --profile $(PROFILE) --data $(DATA) --run $(RUN)
+	$(train_launch) -m sapi_sumo train --model $(MODEL) --profile $(PROFILE) --data $(DATA) --run-dir $(RUN)
 
 train-all: setup
 	$(PY) -m sapi_sumo train-all --profile $(PROFILE) --data $(DATA)
@@ -85,6 +92,10 @@ table: setup
 
 bench: setup
 	$(PY) -m sapi_sumo bench
+
+# SAPI trained for a fixed number of steps on CUDA (AMP) + CPU/GPU parity; fails without CUDA.
+gpu-check: setup
+	$(PY) -m sapi_sumo gpu-check --data $(GPU_DATA)
 
 clean: setup
 	$(PY) -m sapi_sumo clean

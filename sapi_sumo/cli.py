@@ -37,6 +37,7 @@ COMMANDS = {
     "table": "table",
     "export": "export",
     "bench": "bench",
+    "gpu-check": "gpu_check",
     "clean": "clean",
 }
 # `--section.key=value` overrides of profile keys (`--per_model.resnet34.lr=0.001` too)

@@ -309,3 +309,20 @@ def test_uneven_ranks_keep_in_step_with_loader_workers(data_dir, tmp_path):
     model = model_from_checkpoint(run / "checkpoint_last.pt")  # a DDP run, in one process
     batch = next(islice(per_rank[0], 1))
     assert model(batch["raster"], batch["history"]).shape == (len(batch["index"]), 15, 2)
+
+
+# ------------------------------------------------------------------------------ GPU path
+
+
+def test_gpu_check_is_one_line_without_cuda_and_its_code_runs_on_cpu(capsys, monkeypatch):
+    from sapi_sumo.learn.gpu_check import gpu_check
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert cli(["gpu-check", "--data", "nowhere"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no CUDA device on this machine" in err[0], err
+    # the same steps on the CPU (no AMP): training through train_epoch, then parity
+    figures, passed = gpu_check(None, steps=2, batch_size=2, warmup=1, device=torch.device("cpu"))
+    assert passed and "stand-in" in figures["data"]
+    assert float(figures["CPU vs GPU forward, float32: max |diff| (m)"]) == 0.0
+    assert len(figures["mean loss: first 1 steps, then per 50"].split(", ")) == 2

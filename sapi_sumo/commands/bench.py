@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import re
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -254,6 +257,67 @@ def bench_eval(work: Path) -> dict[str, str]:
         "SAPI eval samples/s, CPU, batch 256 (goal >= 2,000)": f"{n / model_s:,.0f}",
         "test samples": f"{n}",
     }
+
+
+@bench("ray")
+def bench_ray(work: Path) -> dict[str, str]:
+    """The default profile with 2 workers on the process pool, then on a local Ray instance
+    (started and shut down inside the timing); both must give the same shards."""
+    from sapi_sumo.config import load_profile
+    from sapi_sumo.data.builder import build_dataset
+    from sapi_sumo.data.config import dataset_config
+    from sapi_sumo.parallel import check_workers, run_tasks
+
+    config, wall, shards = dataset_config(load_profile("default")), {}, {}
+    for backend in ("local", "ray", "start"):
+        t0 = time.perf_counter()
+        if backend == "start":  # Ray's own cost: start, one trivial task, shut down
+            list(run_tasks(check_workers, [1], 2, backend="ray"))
+        else:
+            m = build_dataset(config, work / backend, workers=2, backend=backend, profile="default")
+            shards[backend] = [s["sha256"] for s in m["shards"]]
+        wall[backend] = time.perf_counter() - t0
+    return {
+        "process pool wall time (s)": f"{wall['local']:.1f}",
+        "Ray wall time (s)": f"{wall['ray']:.1f}",
+        "Ray start + one trivial task + shutdown (s)": f"{wall['start']:.1f}",
+        "Ray / process pool wall time (goal <= 1.15)": f"{wall['ray'] / wall['local']:.2f}",
+        "same shards, byte for byte": "yes" if shards["ray"] == shards["local"] else "NO",
+    }
+
+
+@bench("ddp")
+def bench_ddp(work: Path) -> dict[str, str]:
+    """SAPI training samples/s on the default dataset, global batch 64, 40 steps: one process
+    (torch's threads, then one thread) vs two under torchrun (gloo, one thread each)."""
+    import sapi_sumo
+
+    data, out, where = _dataset(work), {}, Path(sapi_sumo.__file__).resolve().parent.parent
+    torchrun = ["-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2"]
+    runs = {"1 process": [], "1 process, 1 thread": ["--train.num_threads=1"], "2 processes": []}
+    for label, extra in runs.items():
+        argv = [sys.executable, *(torchrun if label == "2 processes" else []), "-m", "sapi_sumo"]
+        argv += ["train", "--profile", "default", "--data", str(data), "--epochs", "1", *extra]
+        argv += ["--run-dir", str(work / label.replace(" ", "_")), "--train.workers=0"]
+        argv += ["--train.max_train_batches_per_epoch=40"]
+        done = subprocess.run(argv, cwd=where, capture_output=True, text=True, check=False)
+        found = re.search(r"([\d,]+) training samples/s", done.stdout)
+        if done.returncode or not found:
+            raise RuntimeError(f"training ({label}) failed: {done.stderr.strip()[-300:]}")
+        out[label] = float(found.group(1).replace(",", ""))
+    figures = {f"SAPI, {k} (samples/s; validation untimed)": f"{v:,.0f}" for k, v in out.items()}
+    figures["2 processes / 1 process"] = f"{out['2 processes'] / out['1 process']:.2f}"
+    return figures
+
+
+@bench("gpu")
+def bench_gpu(work: Path) -> dict[str, str]:
+    """`make gpu-check` on data/paper (or its stand-in) when CUDA is present."""
+    import torch
+
+    from sapi_sumo.learn.gpu_check import gpu_check
+
+    return gpu_check(Path("data/paper"))[0] if torch.cuda.is_available() else {"gpu": "no CUDA"}
 
 
 def measure_loader_ratio(
