@@ -116,6 +116,7 @@ def test_every_command_resolves_to_its_module(name):
     args = build_parser().parse_args(
         [name, *(["--data", "d"] if name in ("dataset-stats", "verify", "eval") else [])]
         + (["--tracks", "t"] if name == "render-frame" else [])
+        + (["--run", "r"] if name == "export" else [])
     )
     assert args.command == name
 

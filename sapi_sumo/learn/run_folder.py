@@ -156,6 +156,33 @@ def _finished(checkpoint: Path) -> bool:
 # metrics.csv and curves.png
 
 
+def metrics_row(
+    epoch: int, step: int, lr: float, train_loss: float, seconds: float, val: dict
+) -> dict[str, Any]:
+    """One row of metrics.csv; `val` holds the validation metrics (empty: not validated)."""
+    return {
+        "epoch": epoch,
+        "step": step,
+        "lr": lr,
+        "train_loss": train_loss,
+        "seconds": round(seconds, 3),
+        "val_loss": val.get("val_loss", math.nan),
+        "val_ade_6s": val.get("val_ade_6s", math.nan),
+        "val_fde_6s": val.get("val_fde_6s", math.nan),
+    }
+
+
+def log_metrics_row(row: dict[str, Any], epochs: int) -> None:
+    def fmt(value: float) -> str:
+        return "-" if math.isnan(value) else f"{value:.3f}"
+
+    log.info(
+        "epoch %d/%d step %d: train loss %.3f, val loss %s, val ADE 6 s %s m (%.1f s)",
+        row["epoch"], epochs, row["step"], row["train_loss"], fmt(row["val_loss"]),
+        fmt(row["val_ade_6s"]), row["seconds"],
+    )  # fmt: skip
+
+
 def write_metrics(run_dir: Path, rows: list[dict[str, Any]]) -> None:
     """metrics.csv, one row per epoch; NaN (an epoch without validation) is an empty cell."""
     out = io.StringIO()
@@ -218,6 +245,8 @@ __all__ = [
     "METRICS_COLUMNS",
     "RUN_FILES",
     "RUN_FOLDER",
+    "log_metrics_row",
+    "metrics_row",
     "prepare_run_folder",
     "read_metrics",
     "read_run_config",

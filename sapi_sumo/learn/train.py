@@ -40,6 +40,8 @@ from sapi_sumo.learn.evaluate import evaluate_batches
 from sapi_sumo.learn.loss import huber_loss
 from sapi_sumo.learn.run_folder import (
     RUN_FOLDER,
+    log_metrics_row,
+    metrics_row,
     prepare_run_folder,
     read_metrics,
     resolved_config,
@@ -92,7 +94,8 @@ def train(
 
     Returns:
         Summary: run_dir, model, epochs_done, step, best_epoch, best_val_ade_6s, finished,
-        skipped (the same finished run was already there).
+        skipped (the same finished run was already there), train_samples_per_s (this call's
+        training steps; NaN when it trained none). The same on every rank under torchrun.
     """
     run_dir = Path(run_dir)
     dataset = open_dataset(data_dir)
@@ -162,7 +165,7 @@ def _fit(
     if resume:
         state, rows = _resume(run_dir, dataset, model, optimizer, scaler, config, ranks)
     else:
-        state, rows = Progress(), [_row(0, 0, 0.0, math.nan, 0.0, validate())]
+        state, rows = Progress(), [metrics_row(0, 0, 0.0, math.nan, 0.0, validate())]
         if ranks.is_main:
             write_metrics(run_dir, rows)
         log.info("epoch 0 (untrained): val loss %.3f, ADE 6 s %.3f m",
@@ -183,8 +186,10 @@ def _fit(
         state.samples += min(count * config.batch_size, stream.rows)
         evaluated = epoch % config.eval_every_epochs == 0 or epoch == config.epochs
         val = validate() if evaluated else {}
-        rows.append(_row(epoch, state.step, lr, train_loss, time.perf_counter() - started, val))
-        _log_epoch(rows[-1], config.epochs)
+        rows.append(
+            metrics_row(epoch, state.step, lr, train_loss, time.perf_counter() - started, val)
+        )
+        log_metrics_row(rows[-1], config.epochs)
         _end_epoch(state, val, config, checkpoint)
         if ranks.is_main:
             write_metrics(run_dir, rows)
@@ -304,30 +309,6 @@ def _validate(
     return {f"val_{k}": v for k, v in metrics.items()}
 
 
-def _row(epoch: int, step: int, lr: float, train_loss: float, seconds: float, val: dict) -> dict:
-    return {
-        "epoch": epoch,
-        "step": step,
-        "lr": lr,
-        "train_loss": train_loss,
-        "seconds": round(seconds, 3),
-        "val_loss": val.get("val_loss", math.nan),
-        "val_ade_6s": val.get("val_ade_6s", math.nan),
-        "val_fde_6s": val.get("val_fde_6s", math.nan),
-    }
-
-
-def _log_epoch(row: dict[str, Any], epochs: int) -> None:
-    def fmt(value: float) -> str:
-        return "-" if math.isnan(value) else f"{value:.3f}"
-
-    log.info(
-        "epoch %d/%d step %d: train loss %.3f, val loss %s, val ADE 6 s %s m (%.1f s)",
-        row["epoch"], epochs, row["step"], row["train_loss"], fmt(row["val_loss"]),
-        fmt(row["val_ade_6s"]), row["seconds"],
-    )  # fmt: skip
-
-
 def _save(
     path: Path,
     model: nn.Module,
@@ -390,7 +371,7 @@ def _resume(
 def _write_untrained_run(dataset, run_dir, model, config, device, resolved) -> dict[str, Any]:
     """A model without parameters (constant velocity): a run folder like any other."""
     model.to(device)
-    row = _row(0, 0, 0.0, math.nan, 0.0, _validate(dataset, model, config, device))
+    row = metrics_row(0, 0, 0.0, math.nan, 0.0, _validate(dataset, model, config, device))
     write_metrics(run_dir, [row])
     write_curves(run_dir, [row])
     state = Progress(best_ade=row["val_ade_6s"], finished=True)
