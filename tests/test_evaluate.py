@@ -16,36 +16,25 @@ from sapi_sumo.config import ConfigError
 from sapi_sumo.data.manifest import open_dataset
 from sapi_sumo.data.shards import read_split_table
 from sapi_sumo.learn.checkpoint import save_checkpoint
-from sapi_sumo.learn.metrics import METRIC_KEYS, paper_metrics, per_step_errors
+from sapi_sumo.learn.metrics import (
+    METRIC_KEYS,
+    MULTIMODAL_KEYS,
+    multimodal_metrics,
+    paper_metrics,
+    per_step_errors,
+)
 from sapi_sumo.learn.predict import constant_velocity_xy, predict_split
-from sapi_sumo.learn.train import train
-from sapi_sumo.learn.train_config import TrainConfig
 from sapi_sumo.models.registry import create_model
 from sapi_sumo.report.build import write_report
 from sapi_sumo.report.examples import EXAMPLE_KINDS, MOVING_MPS, pick_examples
 from sapi_sumo.scene.render_sample import ViewConfig, render_scenario
 
 
-@pytest.fixture(scope="module")
-def runs(tiny_dataset, tmp_path_factory) -> dict[str, Path]:
-    root = tmp_path_factory.mktemp("runs")
-    train(tiny_dataset, root / "cv-tiny", "constant_velocity", TrainConfig(device="cpu"))
-    sapi = TrainConfig(epochs=1, batch_size=16, max_train_batches_per_epoch=2, device="cpu", seed=0)
-    train(tiny_dataset, root / "sapi-tiny", "sapi", sapi)
-    return {"cv": root / "cv-tiny", "sapi": root / "sapi-tiny"}
-
-
-@pytest.fixture(scope="module")
-def report(runs, tiny_dataset, tmp_path_factory) -> tuple[Path, dict]:
-    out = tmp_path_factory.mktemp("reports") / "tiny"
-    results = write_report([runs["sapi"], runs["cv"]], tiny_dataset, out, device="cpu")
-    return out, results
-
-
 def test_table_equals_recomputation_from_saved_predictions(report):
     out, _ = report
     results = json.loads((out / "results.json").read_text())
-    assert [m["model"] for m in results["models"]] == ["constant_velocity", "sapi"]  # paper order
+    # paper order, the multi-modal SAPI after SAPI
+    assert [m["model"] for m in results["models"]] == ["constant_velocity", "sapi", "sapi_k6"]
     markdown = (out / "results.md").read_text()
     for entry in results["models"]:
         saved = np.load(out / entry["predictions_file"])
@@ -54,6 +43,20 @@ def test_table_equals_recomputation_from_saved_predictions(report):
         again = paper_metrics(saved["pred"], saved["gt"])
         for key in METRIC_KEYS:
             assert entry["metrics"][key] == pytest.approx(again[key], rel=1e-9, abs=1e-12)
+        k = 6 if entry["model"] == "sapi_k6" else 1
+        modes = saved["modes"] if k > 1 else saved["pred"][:, None]
+        probs = saved["mode_probs"] if k > 1 else None
+        assert modes.shape[1] == entry["multimodal"]["k"] == k
+        if k > 1:  # the paper's columns score the most probable mode
+            assert np.array_equal(saved["pred"], modes[np.arange(len(modes)), probs.argmax(1)])
+        multi = multimodal_metrics(modes, probs, saved["gt"])
+        for key in MULTIMODAL_KEYS:
+            assert entry["multimodal"][key] == pytest.approx(multi[key], rel=1e-9), key
+        if k == 1:  # single-mode models: the K = 1 columns repeat the paper's
+            assert multi["min_ade_k"] == pytest.approx(again["ade_6s"])
+            assert multi["brier_min_fde_k"] == pytest.approx(again["fde_6s"])
+        mm_row = [ln for ln in markdown.splitlines() if f"`{entry['label']}`" in ln][1]
+        assert f"| {k} | {multi['min_ade_k']:.2f} | {multi['min_fde_k']:.2f} |" in mm_row
         assert entry["per_step_error_m"] == pytest.approx(
             per_step_errors(saved["pred"], saved["gt"]).tolist()
         )
@@ -75,7 +78,7 @@ def test_figures_are_valid_pngs_of_the_expected_size(report):
         image = cv2.imread(str(out / render["file"]))
         assert image is not None and image.shape == (*ViewConfig().image_hw, 3)
         assert render["background"] == "tracks"  # the fixture keeps its tracks folder
-        assert render["model"] == "sapi-tiny"
+        assert render["model"] == "k6-tiny"  # a multi-modal model is what the renders show
 
 
 def test_missing_checkpoint_is_a_config_error_naming_it(runs, tiny_dataset, tmp_path):
@@ -132,6 +135,7 @@ def test_renders_fall_back_to_rasters_without_tracks(runs, tiny_dataset, tmp_pat
         assert render["background"] == "raster"
         image = cv2.imread(str(tmp_path / "report" / render["file"]))
         assert image is not None and image.shape == (*ViewConfig().image_hw, 3)
+        assert (tmp_path / "report" / render["animation"]).stat().st_size > 0
 
 
 def test_render_scenario_draws_every_trajectory():

@@ -219,3 +219,106 @@ def test_accumulator_empty_and_reset() -> None:
     accumulator.reset()
     assert accumulator.count == 0
     assert np.isnan(accumulator.per_step()).all()
+
+
+# ---------------------------------------------------------------------------------------------
+# Multi-modal metrics (Argoverse 2's definitions)
+
+
+def two_modes(offsets_m: list[tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
+    """gt (1, T, 2) and modes (1, K, T, 2): mode k = gt shifted by offsets_m[k] at every step."""
+    gt = straight_line(1)
+    modes = np.stack([gt[0] + np.asarray(off) for off in offsets_m])[None]
+    return modes, gt
+
+
+@pytest.mark.parametrize(
+    ("offsets_m", "probs", "expected"),
+    [
+        pytest.param(
+            [(0.0, 1.0), (0.0, 3.0)], [0.5, 0.5], (1.0, 1.0, 0.0, 1.0 + 0.25), id="best_is_first"
+        ),
+        pytest.param(
+            [(4.0, 0.0), (0.0, -3.0)], [0.9, 0.1], (3.0, 3.0, 1.0, 3.0 + 0.81), id="unlikely_best"
+        ),
+        pytest.param([(0.0, 2.0)], [1.0], (2.0, 2.0, 0.0, 2.0), id="one_mode_on_threshold"),
+        pytest.param(
+            [(0.0, 5.0), (0.0, 5.0)], [3.0, 1.0], (5.0, 5.0, 1.0, 5.0 + 0.0625), id="tie_first"
+        ),
+    ],
+)
+def test_multimodal_metrics_hand_cases(offsets_m, probs, expected) -> None:
+    modes, gt = two_modes(offsets_m)
+    out = metrics.multimodal_metrics(modes, np.asarray([probs]), gt)
+    assert tuple(out) == metrics.MULTIMODAL_KEYS
+    assert out["k"] == len(offsets_m)
+    got = (out["min_ade_k"], out["min_fde_k"], out["miss_rate_k_2m"], out["brier_min_fde_k"])
+    assert got == pytest.approx(expected)
+
+
+def test_best_mode_is_chosen_by_the_final_error_not_the_average() -> None:
+    gt = straight_line(1)
+    close_on_average = gt.copy()
+    close_on_average[0, -1, 0] += 3.0  # exact but at the last step
+    close_at_the_end = gt + np.array([1.0, 0.0])  # 1 m off everywhere
+    modes = np.stack([close_on_average[0], close_at_the_end[0]])[None]
+    assert metrics.best_mode(modes, gt).tolist() == [1]
+    out = metrics.multimodal_metrics(modes, None, gt)
+    assert out["min_ade_k"] == pytest.approx(1.0) and out["min_fde_k"] == pytest.approx(1.0)
+
+
+def test_one_mode_gives_the_papers_numbers() -> None:
+    rng = np.random.default_rng(3)
+    gt = straight_line(20)
+    pred = gt + rng.normal(scale=2.0, size=gt.shape)
+    paper = metrics.paper_metrics(pred, gt)
+    out = metrics.multimodal_metrics(pred, None, gt)  # (N, T, 2): K = 1, p = 1
+    assert out["k"] == 1
+    assert out["min_ade_k"] == pytest.approx(paper["ade_6s"])
+    assert out["min_fde_k"] == pytest.approx(paper["fde_6s"])
+    assert out["brier_min_fde_k"] == pytest.approx(paper["fde_6s"])
+    assert out["miss_rate_k_2m"] == pytest.approx(paper["miss_rate_2m_6s"])
+
+
+@pytest.mark.parametrize(
+    ("modes_shape", "probs_shape"),
+    [((2, 3, T, 2), (2, 2)), ((2, 3, T, 3), (2, 3)), ((2, 3, T - 1, 2), (2, 3))],
+    ids=["probs_k", "three_coords", "short_modes"],
+)
+def test_multimodal_bad_shapes_raise(modes_shape, probs_shape) -> None:
+    with pytest.raises(ValueError):
+        metrics.multimodal_metrics(np.zeros(modes_shape), np.ones(probs_shape), np.zeros((2, T, 2)))
+
+
+def test_multimodal_empty_is_nan() -> None:
+    out = metrics.multimodal_metrics(np.zeros((0, 6, T, 2)), np.zeros((0, 6)), np.zeros((0, T, 2)))
+    assert out["k"] == 6 and np.isnan(out["min_ade_k"]) and np.isnan(out["brier_min_fde_k"])
+
+
+@pytest.mark.parametrize("k", [1, 6], ids=["k1", "k6"])
+def test_multimodal_metrics_match_the_av2_package(k: int) -> None:
+    """Per sample, the av2 package's own functions, then the mean over samples."""
+    av2_metrics = pytest.importorskip(
+        "av2.datasets.motion_forecasting.eval.metrics", reason="the av2 package is not installed"
+    )
+    rng = np.random.default_rng(k)
+    gt = straight_line(30) + rng.normal(scale=0.5, size=(30, T, 2))
+    modes = gt[:, None] + rng.normal(scale=3.0, size=(30, k, T, 2))
+    probs = rng.uniform(0.1, 1.0, size=(30, k))
+    best = [int(np.argmin(av2_metrics.compute_fde(modes[i], gt[i]))) for i in range(30)]
+    expected = {
+        "min_ade_k": np.mean([av2_metrics.compute_ade(modes[i], gt[i])[b] for i, b in enumerate(best)]),
+        "min_fde_k": np.mean([av2_metrics.compute_fde(modes[i], gt[i])[b] for i, b in enumerate(best)]),
+        "miss_rate_k_2m": np.mean(
+            [av2_metrics.compute_is_missed_prediction(modes[i], gt[i])[b] for i, b in enumerate(best)]
+        ),
+        "brier_min_fde_k": np.mean(
+            [
+                av2_metrics.compute_brier_fde(modes[i], gt[i], probs[i], normalize=True)[b]
+                for i, b in enumerate(best)
+            ]
+        ),
+    }
+    got = metrics.multimodal_metrics(modes, probs, gt)
+    for key, value in expected.items():
+        assert got[key] == pytest.approx(value, rel=1e-9), key

@@ -7,6 +7,7 @@ import json
 import pytest
 import torch
 
+from sapi_sumo.models.multimodal import ModalPrediction, as_modes, most_probable
 from sapi_sumo.models.registry import count_parameters, create_model, model_names, model_summary
 
 M, N = 12, 15
@@ -30,14 +31,18 @@ def test_forward_backward(name: str, hw: tuple[int, int]) -> None:
     torch.manual_seed(0)
     model = create_model(name, raster_hw=hw)
     raster, history = _inputs(2, hw)
-    out = model(raster, history)
-    assert out.shape == (2, N, 2)
+    output = model(raster, history)
+    k = model.num_modes
+    assert isinstance(output, ModalPrediction) is (k > 1)
+    out, probs = as_modes(output)  # (B, K, N, 2), (B, K)
+    assert out.shape == (2, k, N, 2) and probs.shape == (2, k)
+    assert torch.allclose(probs.sum(-1), torch.ones(2))
     assert out.dtype == torch.float32
     assert torch.isfinite(out).all()
     if not model.requires_training:
         assert count_parameters(model) == 0
         return
-    out.pow(2).mean().backward()
+    (out.pow(2).mean() + probs.log().mean()).backward()
     grads = [p.grad for p in model.parameters()]
     assert all(g is not None and torch.isfinite(g).all() for g in grads)
     assert any(g.abs().sum() > 0 for g in grads)
@@ -168,3 +173,27 @@ def test_onnx_export_matches_pytorch(name: str, tmp_path) -> None:
     assert future.shape == (5, 15, 2)
     if name == "sapi":
         assert model.fold_conv3d is None  # the export left the model as it was
+
+
+def test_multimodal_sapi_keeps_the_papers_encoder() -> None:
+    """sapi_k6 is SAPI with a K-mode head: the same layers up to the decoder's FC layers."""
+    sapi = create_model("sapi", raster_hw=DEFAULT_HW)
+    k6 = create_model("sapi_k6", raster_hw=DEFAULT_HW)
+    assert k6.num_modes == 6 and k6.config["num_modes"] == 6
+    heads = {"output.weight", "output.bias", "mode_logits.weight", "mode_logits.bias"}
+    shared = {k: v.shape for k, v in sapi.state_dict().items() if not k.startswith("output.")}
+    assert {k: v.shape for k, v in k6.state_dict().items() if k not in heads} == shared
+    assert k6.output.out_features == 6 * N * 2 and k6.mode_logits.out_features == 6
+    # the head adds (128 + 1) * (6 * 30 + 6) - (128 + 1) * 30 parameters to SAPI's
+    assert count_parameters(k6) - count_parameters(sapi) == 129 * 186 - 129 * 30
+
+
+def test_most_probable_mode_is_the_one_of_highest_logit() -> None:
+    xy = torch.arange(2 * 3 * N * 2, dtype=torch.float32).view(2, 3, N, 2)
+    logits = torch.tensor([[0.1, 2.0, -1.0], [5.0, 0.0, 4.9]])
+    best = most_probable(ModalPrediction(xy, logits))
+    assert torch.equal(best[0], xy[0, 1]) and torch.equal(best[1], xy[1, 0])
+    single = torch.randn(2, N, 2)
+    assert torch.equal(most_probable(single), single)
+    modes, probs = as_modes(single)
+    assert torch.equal(modes[:, 0], single) and torch.equal(probs, torch.ones(2, 1))

@@ -15,10 +15,11 @@ from sapi_sumo.config import ConfigError, dataclass_from_table, load_profile
 from sapi_sumo.data.manifest import open_dataset
 from sapi_sumo.data.stream import make_loader
 from sapi_sumo.learn.checkpoint import load_checkpoint, model_from_checkpoint
-from sapi_sumo.learn.loss import huber_loss
+from sapi_sumo.learn.loss import huber_loss, model_loss, winner_takes_all_loss
 from sapi_sumo.learn.run_folder import read_metrics
 from sapi_sumo.learn.train import train
 from sapi_sumo.learn.train_config import TrainConfig, lr_at, train_config_from_profile
+from sapi_sumo.models.multimodal import ModalPrediction
 
 FAST = TrainConfig(epochs=2, batch_size=32, early_stopping_patience=0, num_threads=1)
 
@@ -52,6 +53,36 @@ def test_huber_is_quadratic_then_linear_and_summed_over_steps() -> None:
     zero = torch.zeros(1, 15, 2, requires_grad=True)
     huber_loss(zero, torch.zeros(1, 15, 2)).backward()
     assert torch.isfinite(zero.grad).all()
+
+
+@pytest.mark.parametrize(
+    ("winner", "offsets_m"),
+    [(0, (1.0, 4.0, 9.0)), (2, (7.0, 5.0, 2.0)), (1, (6.0, 0.5, 0.5))],
+    ids=["first", "last", "tie_goes_first"],
+)
+def test_winner_takes_all_trains_only_the_closest_mode(winner, offsets_m) -> None:
+    target = torch.zeros(1, 15, 2)
+    modes = torch.zeros(1, 3, 15, 2)
+    modes[0, :, :, 0] = torch.tensor(offsets_m)[:, None]  # mode k is offsets_m[k] off everywhere
+    modes.requires_grad_(True)
+    logits = torch.zeros(1, 3, requires_grad=True)
+    loss = winner_takes_all_loss(modes, logits, target, 3.0)
+    d = offsets_m[winner]
+    huber = 0.5 * d * d if d <= 3 else 3 * (d - 1.5)
+    assert loss.item() == pytest.approx(15 * huber + math.log(3), rel=1e-6)  # + CE of uniform
+    loss.backward()
+    moved = modes.grad.abs().sum(dim=(0, 2, 3))
+    assert moved[winner] > 0 and moved.sum() == moved[winner]  # only the winner's positions
+    assert logits.grad[0, winner] < 0 and (logits.grad[0] > 0).sum() == 2  # raise the winner
+
+
+def test_model_loss_picks_the_loss_of_the_output() -> None:
+    pred, target = torch.randn(4, 15, 2), torch.randn(4, 15, 2)
+    assert torch.equal(model_loss(pred, target), huber_loss(pred, target))
+    one_mode = ModalPrediction(pred[:, None], torch.zeros(4, 1))  # K = 1: CE is log(1) = 0
+    assert float(model_loss(one_mode, target)) == pytest.approx(float(huber_loss(pred, target)))
+    with pytest.raises(ValueError, match="logits"):
+        model_loss(ModalPrediction(pred[:, None], torch.zeros(4, 2)), target)
 
 
 def test_lr_schedule_warms_up_then_decays() -> None:
@@ -103,6 +134,21 @@ def test_short_training_lowers_validation_loss(sapi_run: tuple[Path, dict]) -> N
     assert resolved["model"]["name"] == "sapi" and resolved["model"]["raster_hw"] == [32, 16]
     assert resolved["train"]["epochs"] == 5 and resolved["dataset"]["name"] == "synthetic"
     assert len(resolved["dataset"]["manifest_sha256"]) == 64
+
+
+def test_short_multimodal_training_lowers_validation_loss(
+    data_dir: Path, tmp_path: Path
+) -> None:
+    """sapi_k6 through the same loop: its own loss (WTA Huber + CE) falls, so does the ADE of
+    its most probable mode, and the checkpoint rebuilds the K = 6 model."""
+    config = TrainConfig(epochs=5, batch_size=32, lr=0.003, num_threads=1, warmup_fraction=0.1)
+    summary = train(data_dir, tmp_path / "k6", "sapi_k6", config)
+    rows = read_metrics(tmp_path / "k6")
+    assert rows[-1]["val_loss"] < 0.7 * rows[0]["val_loss"], rows
+    assert rows[-1]["val_ade_6s"] < 0.7 * rows[0]["val_ade_6s"]
+    assert summary["finished"]
+    model = model_from_checkpoint(tmp_path / "k6" / "checkpoint_best.pt")
+    assert model.num_modes == 6 and model.config["name"] == "sapi_k6"
 
 
 def test_checkpoint_save_load_gives_identical_predictions(

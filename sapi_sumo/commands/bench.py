@@ -173,7 +173,7 @@ def bench_train(work: Path) -> dict[str, str]:
 
     from sapi_sumo.data.manifest import open_dataset
     from sapi_sumo.data.stream import make_loader
-    from sapi_sumo.learn.loss import huber_loss
+    from sapi_sumo.learn.loss import model_loss
     from sapi_sumo.models.registry import count_parameters, create_model, model_names
 
     info = open_dataset(_dataset(work))
@@ -189,7 +189,7 @@ def bench_train(work: Path) -> dict[str, str]:
             for i in range(steps + 1):
                 if i == 1:
                     t0 = time.perf_counter()
-                loss = huber_loss(model(batch["raster"], batch["history"]), batch["future"])
+                loss = model_loss(model(batch["raster"], batch["history"]), batch["future"])
                 optimizer.zero_grad()
                 loss.backward()
                 optimizer.step()
@@ -344,7 +344,7 @@ def measure_loader_ratio(
     from sapi_sumo.data.manifest import open_dataset
     from sapi_sumo.data.stream import make_loader
     from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
-    from sapi_sumo.learn.loss import huber_loss
+    from sapi_sumo.learn.loss import model_loss
     from sapi_sumo.models.registry import create_model
     from sapi_sumo.progress import progress
 
@@ -357,7 +357,7 @@ def measure_loader_ratio(
 
     def step_on(batch: Mapping[str, torch.Tensor]) -> None:
         raster, history, future = to_device(batch, dev)
-        loss = huber_loss(model(raster, history), future)
+        loss = model_loss(model(raster, history), future)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()

@@ -111,4 +111,35 @@ def vehicles_at(
     return float(t), out
 
 
-__all__ = ["RecordedRun", "at_sample_step", "read_run", "read_run_meta", "vehicles_at"]
+def vehicles_at_times(
+    run_dir: str | Path, times_s: list[float], columns: tuple[str, ...]
+) -> list[dict[str, np.ndarray] | None]:
+    """Every vehicle at each of `times_s` (within 0.05 s of a record), reading the file once.
+
+    Returns one column -> (N,) array dict per wanted time (None where nothing was recorded
+    then); `columns` must include time_s.
+    """
+    path = Path(run_dir) / "tracks.parquet"
+    lo, hi = min(times_s) - 0.05, max(times_s) + 0.05
+    table = _read_table(
+        path, columns=list(columns), filters=[("time_s", ">=", lo), ("time_s", "<=", hi)]
+    )
+    arrays = {}
+    for name in table.schema.names:
+        values = table[name].to_numpy(zero_copy_only=False)
+        arrays[name] = values.astype(str) if name in STRING_COLUMNS else values
+    out: list[dict[str, np.ndarray] | None] = []
+    for t in times_s:
+        rows = np.abs(arrays["time_s"] - t) < 0.05
+        out.append({k: v[rows] for k, v in arrays.items()} if rows.any() else None)
+    return out
+
+
+__all__ = [
+    "RecordedRun",
+    "at_sample_step",
+    "read_run",
+    "read_run_meta",
+    "vehicles_at",
+    "vehicles_at_times",
+]

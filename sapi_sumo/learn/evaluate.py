@@ -21,16 +21,19 @@ from sapi_sumo.config import ConfigError
 from sapi_sumo.data.manifest import DatasetInfo
 from sapi_sumo.horizon import STEP_S
 from sapi_sumo.learn.device import resolve_device, to_device
-from sapi_sumo.learn.loss import huber_loss
+from sapi_sumo.learn.loss import model_loss
 from sapi_sumo.learn.metrics import (
     METRIC_KEYS,
+    MULTIMODAL_KEYS,
     MetricAccumulator,
     breakdown,
+    multimodal_metrics,
     paper_metrics,
     per_step_errors,
 )
 from sapi_sumo.learn.predict import BREAKDOWN_COLUMNS, predict_split
 from sapi_sumo.learn.run_folder import read_run_config
+from sapi_sumo.models.multimodal import most_probable
 from sapi_sumo.models.registry import model_title, paper_rank
 from sapi_sumo.progress import progress
 
@@ -44,15 +47,16 @@ def evaluate_batches(
     device: torch.device,
     huber_delta_m: float = 3.0,
 ) -> dict[str, float]:
-    """Mean loss per sample ("loss") and the paper metrics (MetricAccumulator) over `batches`."""
+    """Mean loss per sample ("loss", the model's own: model_loss) and the paper metrics
+    (MetricAccumulator, of the most probable mode) over `batches`."""
     model.eval()
     acc, loss_sum, count = MetricAccumulator(), 0.0, 0
     for batch in batches:
         raster, history, future = to_device(batch, device)
-        pred = model(raster, history).float()
-        loss_sum += float(huber_loss(pred, future, huber_delta_m)) * len(future)
+        out = model(raster, history)  # (B, 15, 2), or K modes and their logits
+        loss_sum += float(model_loss(out, future, huber_delta_m)) * len(future)
         count += len(future)
-        acc.update(pred, future)
+        acc.update(most_probable(out), future)  # the paper's metrics: the most probable mode
     return {"loss": loss_sum / max(count, 1), **acc.compute()}
 
 
@@ -86,6 +90,9 @@ def model_results(preds: Mapping[str, Any], label: str) -> dict[str, Any]:
         "trained_on": config.get("dataset", {}).get("name"),
         "predictions_file": f"predictions/{label}.npz",
         "metrics": paper_metrics(preds["pred"], preds["gt"]),
+        # AV2's minADE_K, minFDE_K, miss rate and brier-minFDE over the K modes (K = 1: the
+        # prediction itself)
+        "multimodal": multimodal_metrics(preds["modes"], preds["mode_probs"], preds["gt"]),
         "per_step_error_m": per_step_errors(preds["pred"], preds["gt"]).tolist(),
         "breakdown": breakdown(preds["pred"], preds["gt"], groups),
         "samples_per_s": preds["samples_per_s"],
@@ -136,6 +143,7 @@ def evaluate_runs(
         "run_dirs": [str(p) for p in paths],
         "model_names": [e["model"] for e in entries],
         "metric_keys": list(METRIC_KEYS),
+        "multimodal_keys": list(MULTIMODAL_KEYS),
         "step_s": STEP_S,
         "models": entries,
     }

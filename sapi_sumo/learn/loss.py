@@ -1,4 +1,5 @@
-"""Training loss of the SAPI paper: Huber with threshold r = 3 m, summed over the horizon.
+"""Training losses: the SAPI paper's Huber (r = 3 m, summed over the horizon), and its
+winner-takes-all form for multi-modal models; `model_loss` picks the one a model's output needs.
 
 The Huber function is applied to the Euclidean displacement d = ||pred - target|| of each
 future step (not to x and y separately): the loss is then independent of the frame's
@@ -7,14 +8,26 @@ rotation, and above r it grows like r * d, i.e. like the ADE the model is judged
     h(d) = 0.5 * d^2              if d <= r
            r * (d - 0.5 * r)      otherwise
     loss = mean over the batch of sum over the n steps of h(d)
+
+Multi-modal (K trajectories and their logits, models/multimodal.py): per sample the mode with
+the lowest ADE wins; the Huber loss above is applied to that mode only (the others get no
+position gradient, so they stay free to cover other futures), plus MODE_CE_WEIGHT times the
+cross-entropy of the logits against the winner's index (the probabilities learn which mode
+is right).
 """
 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
+
+from sapi_sumo.models.multimodal import ModalPrediction
 
 HUBER_DELTA_M = 3.0
 """The paper's threshold r, metres."""
+
+MODE_CE_WEIGHT = 1.0
+"""Weight of the mode cross-entropy next to the winner's Huber sum."""
 
 
 def huber_loss(
@@ -35,8 +48,55 @@ def huber_loss(
         )
     if delta <= 0:
         raise ValueError(f"delta must be positive, got {delta}")
-    squared = (pred.float() - target.float()).pow(2).sum(-1)  # (B, n), metres^2
+    return _per_step_huber(pred, target, delta).sum(-1).mean()
+
+
+def _per_step_huber(pred: torch.Tensor, target: torch.Tensor, delta: float) -> torch.Tensor:
+    """h(d) of every step, (..., n); pred and target (..., n, 2), metres."""
+    squared = (pred.float() - target.float()).pow(2).sum(-1)  # metres^2
     # clamp keeps the sqrt's gradient finite at d = 0; that branch is not selected there anyway
-    distance = squared.clamp_min(1e-12).sqrt()  # (B, n), metres
-    per_step = torch.where(distance <= delta, 0.5 * squared, delta * (distance - 0.5 * delta))
-    return per_step.sum(-1).mean()
+    distance = squared.clamp_min(1e-12).sqrt()  # metres
+    return torch.where(distance <= delta, 0.5 * squared, delta * (distance - 0.5 * delta))
+
+
+def winner_takes_all_loss(
+    modes_xy_m: torch.Tensor,
+    logits: torch.Tensor,
+    target: torch.Tensor,
+    delta: float = HUBER_DELTA_M,
+    ce_weight: float = MODE_CE_WEIGHT,
+) -> torch.Tensor:
+    """Huber (summed over steps) on each sample's best mode + ce_weight * cross-entropy.
+
+    Args:
+        modes_xy_m: (B, K, n, 2) trajectories, metres. logits: (B, K). target: (B, n, 2).
+        delta: Huber threshold r, metres. ce_weight: weight of the mode classification.
+
+    Returns:
+        Scalar: mean over the batch of [sum_n h(d) of the lowest-ADE mode + ce_weight * CE].
+    """
+    if modes_xy_m.dim() != 4 or modes_xy_m[:, 0].shape != target.shape or target.shape[-1] != 2:
+        raise ValueError(
+            f"modes {tuple(modes_xy_m.shape)} and target {tuple(target.shape)}: need "
+            "(B, K, n, 2) and (B, n, 2)"
+        )
+    if logits.shape != modes_xy_m.shape[:2]:
+        raise ValueError(f"logits {tuple(logits.shape)}: need (B, K) = {modes_xy_m.shape[:2]}")
+    if delta <= 0:
+        raise ValueError(f"delta must be positive, got {delta}")
+    with torch.no_grad():
+        ade = (modes_xy_m.float() - target[:, None].float()).norm(dim=-1).mean(-1)  # (B, K)
+        winner = ade.argmin(dim=1)  # (B,)
+    best = modes_xy_m[torch.arange(len(winner), device=winner.device), winner]  # (B, n, 2)
+    regression = _per_step_huber(best, target, delta).sum(-1).mean()
+    return regression + ce_weight * F.cross_entropy(logits.float(), winner)
+
+
+def model_loss(
+    output: torch.Tensor | ModalPrediction, target: torch.Tensor, delta: float = HUBER_DELTA_M
+) -> torch.Tensor:
+    """The training loss of any model's output: `huber_loss` of a (B, n, 2) prediction, or
+    `winner_takes_all_loss` of a multi-modal `ModalPrediction`."""
+    if isinstance(output, ModalPrediction):
+        return winner_takes_all_loss(output.xy_m, output.logits, target, delta)
+    return huber_loss(output.float(), target, delta)

@@ -1,8 +1,9 @@
-"""Displacement metrics of the SAPI paper, as pure numpy functions.
+"""Displacement metrics of the SAPI paper and the multi-modal ones of Argoverse 2, in numpy.
 
 Every function takes predictions and ground truth of shape (N, T, 2): N samples, T future
 steps of STEP_S seconds, x/y in metres, both in the same frame (any frame: the metrics are
-distances). Torch tensors are accepted too and are copied to CPU numpy first.
+distances). Torch tensors are accepted too and are copied to CPU numpy first. The
+multi-modal ones (`multimodal_metrics`) take K modes (N, K, T, 2) and their probabilities.
 
 The same functions serve validation during training (through `MetricAccumulator`, batch by
 batch) and `make eval` (through `paper_metrics` and `breakdown` over a whole split), so the
@@ -236,6 +237,68 @@ def breakdown(
             for value in np.unique(labels_a)
         }
     return result
+
+
+MULTIMODAL_KEYS = ("k", "min_ade_k", "min_fde_k", "miss_rate_k_2m", "brier_min_fde_k")
+"""Keys of `multimodal_metrics`: K, then metres (miss rate: a fraction)."""
+
+
+def _check_modes(modes: Any, probs: Any, gt: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """modes (N, K, T, 2) (or (N, T, 2): K = 1), probs (N, K) or None (uniform), gt (N, T, 2)."""
+    modes_a, gt_a = _as_array(modes), _as_array(gt)
+    if modes_a.ndim == 3:
+        modes_a = modes_a[:, None]
+    if modes_a.ndim != 4 or modes_a.shape[-1] != 2 or modes_a[:, 0].shape != gt_a.shape:
+        raise ValueError(f"modes {modes_a.shape} and gt {gt_a.shape}: need (N, K, T, 2), (N, T, 2)")
+    n, k = modes_a.shape[:2]
+    probs_a = np.full((n, k), 1.0 / k) if probs is None else _as_array(probs)
+    if probs_a.shape != (n, k) or (probs_a < 0).any():
+        raise ValueError(f"probs {probs_a.shape}: need (N, K) = {(n, k)} values >= 0")
+    total = probs_a.sum(axis=1, keepdims=True)
+    return modes_a, np.divide(probs_a, total, out=np.full_like(probs_a, 1 / k), where=total > 0), gt_a
+
+
+def best_mode(modes: Any, gt: Any) -> np.ndarray:
+    """(N,) index of the mode with the smallest final (last-step) error: AV2's "best" mode.
+
+    Ties go to the lowest index. modes (N, K, T, 2), gt (N, T, 2), metres.
+    """
+    modes_a, _, gt_a = _check_modes(modes, None, gt)
+    return np.argmin(np.linalg.norm(modes_a[:, :, -1] - gt_a[:, None, -1], axis=-1), axis=1)
+
+
+def multimodal_metrics(
+    modes: Any, probs: Any, gt: Any, threshold_m: float = MISS_THRESHOLD_M
+) -> dict[str, float | int]:
+    """Argoverse 2's multi-modal metrics over the whole horizon T (here 6 s), best mode by FDE.
+
+    min_ade_k: ADE of the best mode (the one closest at the last step, not the lowest ADE);
+    min_fde_k: its final error; miss_rate_k_2m: share of samples whose best mode ends more than
+    `threshold_m` off; brier_min_fde_k: min_fde_k + (1 - p_best)^2 with the probabilities
+    normalised to sum to 1 per sample. A single prediction (K = 1, p = 1) gives ADE, FDE,
+    miss rate and FDE again.
+
+    Args:
+        modes: (N, K, T, 2) or (N, T, 2), metres. probs: (N, K) >= 0 or None (uniform).
+        gt: (N, T, 2), metres.
+
+    Returns:
+        Dict with MULTIMODAL_KEYS ("k" an int; the rest NaN when N == 0).
+    """
+    modes_a, probs_a, gt_a = _check_modes(modes, probs, gt)
+    n, k = modes_a.shape[:2]
+    if n == 0:
+        return {"k": k, **{key: float("nan") for key in MULTIMODAL_KEYS[1:]}}
+    best = best_mode(modes_a, gt_a)
+    errors = np.linalg.norm(modes_a[np.arange(n), best] - gt_a, axis=-1)  # (N, T)
+    p_best = probs_a[np.arange(n), best]
+    return {
+        "k": k,
+        "min_ade_k": float(errors.mean()),
+        "min_fde_k": float(errors[:, -1].mean()),
+        "miss_rate_k_2m": float((errors[:, -1] > threshold_m).mean()),
+        "brier_min_fde_k": float((errors[:, -1] + (1.0 - p_best) ** 2).mean()),
+    }
 
 
 class MetricAccumulator:

@@ -2,6 +2,10 @@
 
 preds = predict_split("runs/sapi-default", open_dataset("data/default"), "test")
 preds["pred"], preds["gt"]          # (N, 15, 2) metres in the sample frame
+preds["modes"], preds["mode_probs"]  # (N, K, 15, 2), (N, K): K = 1 for single-mode models
+
+"pred" is the most probable mode: the paper's columns score it; the multi-modal metrics
+(learn/metrics.py) score the modes.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from sapi_sumo.learn.checkpoint import model_from_checkpoint
 from sapi_sumo.learn.device import resolve_device
 from sapi_sumo.learn.run_folder import read_run_config
 from sapi_sumo.models.baselines import extrapolate
+from sapi_sumo.models.multimodal import as_modes
 from sapi_sumo.progress import progress
 
 CHECKPOINT_NAME = "checkpoint_best.pt"
@@ -85,8 +90,10 @@ def predict_split(
     """Run a run folder's best checkpoint over a whole split, in split order.
 
     Returns a dict of
-        pred (N, 15, 2) float32, gt (N, 15, 2) float32, history (N, 12, 2) float32: metres in
-            the sample frame; sample_id (N,) str; and every column of META_COLUMNS (N,);
+        pred (N, 15, 2) float32 (the most probable mode), gt (N, 15, 2) float32, history
+            (N, 12, 2) float32: metres in the sample frame; modes (N, K, 15, 2) float32 and
+            mode_probs (N, K) float32 (K = 1, p = 1 for a single-mode model); sample_id (N,)
+            str; and every column of META_COLUMNS (N,);
         model (registry name), model_config, run_dir (str), checkpoint (str),
         samples_per_s (model time only: host-to-device copy + forward),
         samples_per_s_with_loading (wall time including reading and decoding the shards).
@@ -119,7 +126,9 @@ def predict_split(
         raise ConfigError(
             f"{info.root / 'manifest.json'}: split {split!r} has no samples; nothing to evaluate"
         )
-    pred = np.full((rows, FUTURE_STEPS, 2), np.nan, np.float32)
+    k = int(getattr(model, "num_modes", 1))
+    modes = np.full((rows, k, FUTURE_STEPS, 2), np.nan, np.float32)
+    mode_probs = np.full((rows, k), np.nan, np.float32)
     gt = np.full((rows, FUTURE_STEPS, 2), np.nan, np.float32)
     history = np.zeros((rows, model.history_steps, 2), np.float32)
     loader = make_loader(info, split, batch_size, shuffle=False, pin_memory=dev.type == "cuda")
@@ -133,18 +142,23 @@ def predict_split(
             if dev.type == "cuda":
                 torch.cuda.synchronize(dev)
             t0 = time.perf_counter()
-            out = model(batch["raster"].to(dev), batch["history"].to(dev)).float().cpu()
+            xy, probs = as_modes(model(batch["raster"].to(dev), batch["history"].to(dev)))
+            xy, probs = xy.cpu(), probs.cpu()  # (B, K, 15, 2), (B, K)
             model_s += time.perf_counter() - t0
             index = batch["index"].numpy()
-            pred[index] = out.numpy()
+            modes[index] = xy.numpy()
+            mode_probs[index] = probs.numpy()
             gt[index] = batch["future"].numpy()
             history[index] = batch["history"].numpy()
             seen += len(index)
     wall_s = time.perf_counter() - started
     if seen != rows:
         raise ConfigError(f"{info.root}: split {split!r} yielded {seen} samples, expected {rows}")
+    pred = modes[np.arange(rows), np.argmax(mode_probs, axis=1)]  # the most probable mode
     return {
         "pred": pred,
+        "modes": modes,
+        "mode_probs": mode_probs,
         "gt": gt,
         "history": history,
         **_meta_arrays(info, split),

@@ -37,7 +37,7 @@ from sapi_sumo.learn.checkpoint import capture_rng, load_checkpoint, restore_rng
 from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
 from sapi_sumo.learn.distributed import ONE_PROCESS, Ranks
 from sapi_sumo.learn.evaluate import evaluate_batches
-from sapi_sumo.learn.loss import huber_loss
+from sapi_sumo.learn.loss import model_loss
 from sapi_sumo.learn.run_folder import (
     RUN_FOLDER,
     log_metrics_row,
@@ -261,8 +261,8 @@ def train_epoch(
             group["lr"] = lr
         raster, history, future = to_device(batch, device)
         with torch.autocast(device.type, dtype=torch.float16, enabled=scaler.is_enabled()):
-            pred = model(raster, history)  # (B, 15, 2) metres
-        loss = huber_loss(pred.float(), future, config.huber_delta_m)
+            pred = model(raster, history)  # (B, 15, 2) metres, or K modes + logits
+        loss = model_loss(pred, future, config.huber_delta_m)  # the loss the output needs
         optimizer.zero_grad(set_to_none=True)
         shown = None
         if ranks.distributed:

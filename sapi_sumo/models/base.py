@@ -6,6 +6,8 @@ Input (raw tensors, as the dataset yields them):
     history: float32 (B, m, 2), metres in the target's frame at the last history step
              (history[:, -1] == 0), x to the right, y forward.
 Output: (B, n, 2) future positions in the same frame, metres. Models normalise internally.
+A multi-modal model (num_modes = K > 1) returns a multimodal.ModalPrediction instead:
+(B, K, n, 2) trajectories and (B, K) mode logits.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ class TrajectoryModel(nn.Module):
     """
 
     requires_training: bool = True
+    num_modes: int = 1  # trajectories per sample; > 1 returns a multimodal.ModalPrediction
     config: dict[str, Any]  # name (added by the registry) and constructor arguments
 
     def __init__(

@@ -3,8 +3,9 @@
     model = create_model("sapi", raster_hw=(96, 48))
     same = create_model(**model.config)  # config holds the name and every constructor argument
 
-Every model has `forward(raster, history) -> (B, future_steps, 2)`, a `requires_training`
-flag and a `config` dict; see `sapi.TrajectoryModel`.
+Every model has `forward(raster, history) -> (B, future_steps, 2)` (a multi-modal one a
+`ModalPrediction` of K trajectories and their logits: multimodal.py), a `requires_training`
+flag, `num_modes` and a `config` dict; see `base.TrajectoryModel`.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from torch import nn
 from sapi_sumo.config import ConfigError
 from sapi_sumo.models.base import TrajectoryModel
 from sapi_sumo.models.baselines import ConstantVelocity, HistoryLSTM, ResNet34
+from sapi_sumo.models.multimodal import SAPIMultiModal
 from sapi_sumo.models.sapi import SAPI
 
 
@@ -28,7 +30,7 @@ class ModelSpec:
     """A registered model: how to build it and how tables and commands treat it.
 
     title: its name in tables; paper_rank: its row in the paper's Table I order (constant
-    velocity first, SAPI last); takes_model_table: the profile's [model] table (SAPI widths)
+    velocity first, SAPI last, the multi-modal SAPI after it); takes_model_table: the profile's [model] table (SAPI widths)
     goes to its constructor.
     """
 
@@ -53,6 +55,13 @@ _SPECS = (
         partial(SAPI, raster_channels=("lra",)),
         "SAPI w/o traffic",
         4,
+        takes_model_table=True,
+    ),
+    ModelSpec(
+        "sapi_k6",
+        partial(SAPIMultiModal, num_modes=6),
+        "SAPI K=6",
+        6,
         takes_model_table=True,
     ),
     ModelSpec("resnet34", ResNet34, "ResNet34", 2),

@@ -171,8 +171,19 @@ class SAPI(TrajectoryModel):
         return self.relu(self.conv2d(x)).contiguous()  # (B, C2, H/4, W/4)
 
     def forward(self, raster: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
+        b, n = raster.shape[0], self.future_steps
+        out = self.output(self.decode_features(raster, history)).view(b, n, 2)  # network units
+        return out * POSITION_SCALE_M  # (B, n, 2), metres
+
+    def decode_features(self, raster: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
+        """Everything up to the dense output layer: (B, decoder_hidden[1]) features.
+
+        The encoders, the refiner and the decoder's GRU and two FC layers; a head on top
+        (the dense n x 2 layer here, K modes and their logits in `SAPIMultiModal`) turns them
+        into positions.
+        """
         self.check_inputs(raster, history)
-        b, m, n = raster.shape[0], self.history_steps, self.future_steps
+        b, m = raster.shape[0], self.history_steps
 
         # scene encoder
         if len(self._channels) < raster.shape[2]:  # ablations: a slice, no gather copy
@@ -196,6 +207,4 @@ class SAPI(TrajectoryModel):
         # decoder
         _, h_n = self.gru(t4)  # (1, B, gru_hidden)
         z = self.relu(self.decoder_fc1(h_n[-1]))  # (B, decoder_hidden[0])
-        z = self.relu(self.decoder_fc2(z))  # (B, decoder_hidden[1])
-        out = self.output(z).view(b, n, 2)  # (B, n, 2), network units
-        return out * POSITION_SCALE_M  # (B, n, 2), metres
+        return self.relu(self.decoder_fc2(z))  # (B, decoder_hidden[1])

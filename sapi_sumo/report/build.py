@@ -7,9 +7,14 @@ midway leaves the old report untouched; an existing report is replaced only with
 `overwrite`, and never a folder that holds anything sapi-sumo did not write):
     results.json              per model: paper metrics, per-step errors, breakdowns, eval rate
     results.md                the paper-style table, breakdown tables, the paper's Table I
-    predictions/<label>.npz   pred (N,15,2), gt (N,15,2), sample_id (N,): the table's source
+    predictions/<label>.npz   pred (N,15,2), gt (N,15,2), sample_id (N,): the table's source;
+                              a multi-modal model's modes (N,K,15,2) and mode_probs (N,K) too
     error_vs_step.png         mean displacement error against prediction time, per model
-    render_<kind>.png         bird's-eye scenario renders of the best model
+    render_<kind>.png         bird's-eye scenario renders of one model (a multi-modal one's
+                              modes with their probabilities when one was evaluated, else SAPI)
+    render_<kind>.gif         the same sample step by step: history, then prediction and truth
+    curves_<label>.png        each run's training curves (its run folder's curves.png)
+    index.html                all of the above on one page that opens from disk (report/html.py)
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ import numpy as np
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.manifest import DatasetInfo, open_dataset
 from sapi_sumo.data.shards import read_sample_raster
-from sapi_sumo.horizon import FUTURE_STEPS, STEP_S
+from sapi_sumo.horizon import FUTURE_STEPS, HISTORY_STEPS, STEP_S
 from sapi_sumo.io import (
     LOCK,
     MARKER,
@@ -43,7 +48,9 @@ from sapi_sumo.io import (
 from sapi_sumo.learn.evaluate import evaluate_runs
 from sapi_sumo.learn.predict import constant_velocity_xy
 from sapi_sumo.progress import progress
-from sapi_sumo.report.examples import load_scene, pick_examples
+from sapi_sumo.report.animation import animation_frames, save_gif
+from sapi_sumo.report.examples import load_scene, load_scenes, pick_examples
+from sapi_sumo.report.html import report_html
 from sapi_sumo.report.tables import PAPER_TABLE_I, json_safe, markdown_table, results_markdown
 from sapi_sumo.scene.render_sample import render_scenario
 from sapi_sumo.viz.charts import line_chart
@@ -64,6 +71,9 @@ REPORT_FOLDER = FolderKind(
         "results.md",
         "error_vs_step.png",
         "render_*.png",
+        "render_*.gif",
+        "curves_*.png",
+        "index.html",
         "predictions/*.npz",
     ),
     _is_legacy_report,
@@ -87,14 +97,17 @@ def error_vs_step_chart(models: Sequence[Mapping[str, Any]]) -> np.ndarray:
 
 
 def _best_index(models: Sequence[Mapping[str, Any]]) -> int:
-    """SAPI (its best run) when evaluated, else the model with the lowest 6 s ADE."""
+    """The model the renders show: a multi-modal one (its run of lowest minADE_K) when one was
+    evaluated, else SAPI (its best run), else the model with the lowest 6 s ADE."""
 
-    def ade(i: int) -> float:
-        value = models[i]["metrics"]["ade_6s"]
+    def score(i: int) -> float:
+        multi = models[i]["multimodal"]["k"] > 1
+        value = models[i]["multimodal"]["min_ade_k"] if multi else models[i]["metrics"]["ade_6s"]
         return value if math.isfinite(value) else math.inf
 
+    multimodal = [i for i, e in enumerate(models) if e["multimodal"]["k"] > 1]
     sapi = [i for i, e in enumerate(models) if e["model"] == "sapi"]
-    return min(sapi or range(len(models)), key=ade)
+    return min(multimodal or sapi or range(len(models)), key=score)
 
 
 def _write_renders(
@@ -121,24 +134,44 @@ def _write_renders(
             f"{float(preds['speed_mps'][index]):.1f} m/s"
             + ("" if scene is not None else "  (raster view: no tracks)")
         )
+        sample = {
+            "origin_xy_m": (float(preds["origin_x_m"][index]), float(preds["origin_y_m"][index])),
+            "heading_rad": float(preds["origin_heading_rad"][index]),
+            "history_xy_m": preds["history"][index],
+            "future_xy_m": gt,
+            "pred_xy_m": pred,
+            "cv_xy_m": cv,
+            "modes_xy_m": preds["modes"][index],
+            "mode_probs": preds["mode_probs"][index],
+        }
+        target_id = str(preds["vehicle_id"][index])
         image = render_scenario(
-            origin_xy_m=(float(preds["origin_x_m"][index]), float(preds["origin_y_m"][index])),
-            heading_rad=float(preds["origin_heading_rad"][index]),
-            history_xy_m=preds["history"][index],
-            future_xy_m=gt,
-            pred_xy_m=pred,
-            cv_xy_m=cv,
+            **sample,
             title=title,
             subtitle=subtitle,
-            target_id=str(preds["vehicle_id"][index]),
+            target_id=target_id,
             scene=scene,
             raster=raster,
             raster_metres_per_px=dataset.metres_per_px,
         )
         name = f"render_{kind}.png"
         save_png(folder / name, image)
+        times_s = [time_s + STEP_S * j for j in range(1 - HISTORY_STEPS, FUTURE_STEPS + 1)]
+        scenes = load_scenes(dataset.root, run_id, times_s) if scene is not None else None
+        if scenes is None and raster is None:
+            raster = read_sample_raster(dataset, split, index)
+        frames = animation_frames(
+            sample,
+            title=title,
+            target_id=target_id,
+            scenes=scenes,
+            raster=raster,
+            raster_metres_per_px=dataset.metres_per_px,
+        )
+        save_gif(folder / f"render_{kind}.gif", frames)
         written[kind] = {
             "file": name,
+            "animation": f"render_{kind}.gif",
             "index": int(index),
             "sample_id": str(preds["sample_id"][index]),
             "model": entry["label"],
@@ -147,6 +180,19 @@ def _write_renders(
             "background": "tracks" if scene is not None else "raster",
         }
     return written
+
+
+def _copy_curves(folder: Path, entries: Sequence[Mapping[str, Any]]) -> dict[str, str]:
+    """Each run's curves.png as curves_<label>.png; label -> file name (runs without one are
+    left out)."""
+    copied = {}
+    for entry in entries:
+        source = Path(entry["run_dir"]) / "curves.png"
+        if source.is_file():
+            name = f"curves_{entry['label']}.png"
+            shutil.copyfile(source, folder / name)
+            copied[entry["label"]] = name
+    return copied
 
 
 def _replace_report(claim: FolderClaim, staging: Path) -> None:
@@ -203,8 +249,13 @@ def write_report(
             for label, preds in all_preds.items():
                 path = tmp / "predictions" / f"{label}.npz"
                 path.parent.mkdir(exist_ok=True)
+                extra = (
+                    {"modes": preds["modes"], "mode_probs": preds["mode_probs"]}
+                    if preds["modes"].shape[1] > 1
+                    else {}
+                )
                 np.savez_compressed(
-                    path, pred=preds["pred"], gt=preds["gt"], sample_id=preds["sample_id"]
+                    path, pred=preds["pred"], gt=preds["gt"], sample_id=preds["sample_id"], **extra
                 )
             save_png(tmp / "error_vs_step.png", error_vs_step_chart(entries))
             if renders and entries:
@@ -217,9 +268,12 @@ def write_report(
                     else constant_velocity_xy(preds["history"])
                 )
                 results["renders"] = _write_renders(tmp, dataset, split, best, preds, cv_pred)
+            curves = _copy_curves(tmp, entries)
             safe = json_safe(results)
             (tmp / "results.json").write_text(json.dumps(safe, indent=2, allow_nan=False) + "\n")
-            (tmp / "results.md").write_text(results_markdown(results))
+            markdown = results_markdown(results)
+            (tmp / "results.md").write_text(markdown)
+            (tmp / "index.html").write_text(report_html(safe, markdown, curves=curves))
             _replace_report(claim, tmp)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -3,6 +3,7 @@ around each (lanes and vehicles at that time, from the dataset's tracks).
 
     examples = pick_examples(meta, future_xy_m=gt)      # {"straight": 17, "turning": 3, ...}
     scene = load_scene(data_dir, run_id, time_s)         # or None: draw the rasters instead
+    scenes = load_scenes(data_dir, run_id, [t0, t1, ...])  # an animation's, one file read
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from sapi_sumo.config import ConfigError
-from sapi_sumo.data.tracks import read_run_meta, vehicles_at
+from sapi_sumo.data.tracks import read_run_meta, vehicles_at, vehicles_at_times
 from sapi_sumo.scene.render_sample import Scene, scene_at
 
 log = logging.getLogger(__name__)
@@ -105,4 +106,20 @@ def load_scene(data_dir: str | Path, run_id: str, time_s: float) -> Scene | None
         return None
 
 
-__all__ = ["EXAMPLE_KINDS", "load_scene", "pick_examples"]
+def load_scenes(data_dir: str | Path, run_id: str, times_s: list[float]) -> list[Scene] | None:
+    """`load_scene` at every time of `times_s` (the tracks read once), or None if any is
+    unavailable (the caller then animates over the rasters)."""
+    folder = Path(data_dir) / "tracks" / run_id
+    try:
+        meta = read_run_meta(folder)
+        steps = vehicles_at_times(folder, times_s, ("time_s", *TRACK_COLUMNS))
+        if any(step is None for step in steps):
+            raise ConfigError(f"{folder}: no vehicle at some time of {times_s[0]:.1f} s ...")
+        network = Path(meta.get("network_file", ""))
+        return [scene_at(network, step) for step in steps if step is not None]
+    except ConfigError as exc:
+        log.warning("%s; animations fall back to the sample's rasters", exc)
+        return None
+
+
+__all__ = ["EXAMPLE_KINDS", "load_scene", "load_scenes", "pick_examples"]

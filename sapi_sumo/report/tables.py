@@ -64,6 +64,28 @@ def markdown_table(models: Sequence[Mapping[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+MULTIMODAL_COLUMNS = (
+    ("min_ade_k", "minADE_K (m)"),
+    ("min_fde_k", "minFDE_K (m)"),
+    ("miss_rate_k_2m", "miss rate_K (>2 m)"),
+    ("brier_min_fde_k", "brier-minFDE_K (m)"),
+)
+
+
+def multimodal_table(models: Sequence[Mapping[str, Any]]) -> str:
+    """Argoverse 2's multi-modal columns, one row per model (K = 1 for single-mode models)."""
+    head = ["model", "run", "K"] + [title for _, title in MULTIMODAL_COLUMNS]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for entry in models:
+        m = entry.get("multimodal") or {}
+        cells = [entry["title"], f"`{entry['label']}`", str(m.get("k", "-"))]
+        cells += [
+            _fmt(m.get(key), 3 if key == "miss_rate_k_2m" else 2) for key, _ in MULTIMODAL_COLUMNS
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def _breakdown_table(models: Sequence[Mapping[str, Any]], grouping: str) -> str:
     labels = sorted({key for e in models for key in e["breakdown"][grouping]})
     first = models[0]["breakdown"][grouping]
@@ -92,6 +114,16 @@ def results_markdown(results: Mapping[str, Any]) -> str:
         "",
         markdown_table(models),
         "",
+        "## Multi-modal metrics (Argoverse 2 definitions)",
+        "",
+        "Over the K predicted trajectories, the best is the one closest to the truth at 6 s: "
+        "minADE_K and minFDE_K are its errors, miss rate_K the share of samples where it ends "
+        "more than 2 m off, brier-minFDE_K adds (1 - its probability)^2. Single-mode models "
+        "have K = 1 (their ADE, FDE and miss rate again); the table above scores the most "
+        "probable mode.",
+        "",
+        multimodal_table(models),
+        "",
     ]
     for grouping in BREAKDOWN_COLUMNS:
         parts += [f"## 6 s ADE (m) by {grouping}", "", _breakdown_table(models, grouping), ""]
@@ -116,4 +148,12 @@ def results_markdown(results: Mapping[str, Any]) -> str:
     return "\n".join(parts) + "\n"
 
 
-__all__ = ["PAPER_TABLE_I", "TABLE_COLUMNS", "json_safe", "markdown_table", "results_markdown"]
+__all__ = [
+    "MULTIMODAL_COLUMNS",
+    "PAPER_TABLE_I",
+    "TABLE_COLUMNS",
+    "json_safe",
+    "markdown_table",
+    "multimodal_table",
+    "results_markdown",
+]

@@ -8,7 +8,10 @@ Background: the network's lanes (white = the target's direction, grey = the othe
 the other vehicles at that time as boxes of their real size coloured by speed (a `Scene`).
 Without one the background is the sample's own last-step rasters: LRA light grey, traffic
 red. On top: the target (yellow), its faded history, the true future (green), the model's
-prediction (magenta) and the constant-velocity prediction (orange, dashed).
+prediction (magenta) and the constant-velocity prediction (orange, dashed). A multi-modal
+model's other modes are thinner magenta lines, fainter the less probable, each labelled
+with its probability at its end (the most probable is the prediction, labelled too).
+`target_pose` moves the target's box off the origin: an animation frame at another time.
 """
 
 from __future__ import annotations
@@ -50,6 +53,9 @@ FUTURE = (40, 170, 40)
 
 
 PREDICTION = (200, 0, 200)
+
+
+MODE_TEXT = (235, 160, 235)
 
 
 CONSTANT_VELOCITY = (0, 120, 255)
@@ -224,16 +230,35 @@ def _put(image, text: str, x: int, y: int, scale: float = 0.5, colour=HEADER_TEX
     cv2.putText(image, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv2.LINE_AA)
 
 
-def _legends(canvas: np.ndarray, view: ViewConfig, with_speed: bool) -> None:
+def _draw_modes(canvas, view: ViewConfig, modes_xy_m, mode_probs, pred_xy_m) -> None:
+    """Every mode but the most probable as a thin line, fainter the less probable; each
+    labelled "p" at its end (the most probable, drawn by the caller, too)."""
+    modes = np.asarray(modes_xy_m, dtype=np.float64)
+    probs = np.asarray(mode_probs, dtype=np.float64)
+    top = int(np.argmax(probs))
+    start = np.zeros((1, 2))
+    for k in np.argsort(probs):  # least probable first, so likelier lines lie on top
+        if k == top:
+            continue
+        alpha = 0.35 + 0.65 * float(np.clip(probs[k] / max(probs[top], 1e-9), 0.0, 1.0))
+        colour = tuple(int(b + (t - b) * alpha) for b, t in zip(BACKGROUND, PREDICTION, strict=True))
+        points = _fixed(view.to_px(np.vstack([start, modes[k]])))
+        cv2.polylines(canvas, [points], False, colour, 1, cv2.LINE_AA, _SHIFT)
+    for k in range(len(modes)):
+        end = view.to_px((pred_xy_m if k == top else modes[k])[-1])
+        _put(canvas, f"{probs[k]:.2f}", int(end[0]) + 5, int(end[1]) + 4, 0.38, MODE_TEXT)
+
+
+def _legends(canvas: np.ndarray, view: ViewConfig, with_speed: bool, modes: bool) -> None:
     height, width = canvas.shape[:2]
     rows = (
         ("history", TARGET),
         ("true future", FUTURE),
-        ("prediction", PREDICTION),
+        ("prediction" if not modes else "modes (probability)", PREDICTION),
         ("constant velocity", CONSTANT_VELOCITY),
     )
     x0, y0 = 8, height - 10 - 18 * len(rows)
-    cv2.rectangle(canvas, (x0 - 4, y0 - 14), (x0 + 150, height - 6), HEADER_BG, -1)
+    cv2.rectangle(canvas, (x0 - 4, y0 - 14), (x0 + 180, height - 6), HEADER_BG, -1)
     for i, (name, colour) in enumerate(rows):
         y = y0 + 18 * i
         if name == "constant velocity":
@@ -260,7 +285,7 @@ def render_scenario(
     heading_rad: float,
     history_xy_m: np.ndarray,
     future_xy_m: np.ndarray,
-    pred_xy_m: np.ndarray,
+    pred_xy_m: np.ndarray | None,
     cv_xy_m: np.ndarray | None,
     title: str,
     subtitle: str = "",
@@ -269,18 +294,26 @@ def render_scenario(
     raster: np.ndarray | None = None,
     raster_metres_per_px: float = 1.2,
     view: ViewConfig | None = None,
+    modes_xy_m: np.ndarray | None = None,
+    mode_probs: np.ndarray | None = None,
+    target_pose: Sequence[float] | None = None,
 ) -> np.ndarray:
     """Bird's-eye BGR render (view.image_hw + (3,)) of one sample in its own frame.
 
     Args:
         origin_xy_m, heading_rad: the sample frame in the world (origin_x_m/y_m, heading).
-        history_xy_m (12, 2), future_xy_m (15, 2), pred_xy_m (15, 2), cv_xy_m (15, 2) or
-            None: trajectories in the sample frame, metres.
+        history_xy_m (<= 12, 2), future_xy_m (<= 15, 2), pred_xy_m (15, 2) or None, cv_xy_m
+            (15, 2) or None: trajectories in the sample frame, metres (an empty future or a
+            None prediction is not drawn: an animation frame before the prediction is made).
         title, subtitle: header texts (ASCII); the subtitle may hold two lines.
         target_id: the target's vehicle id in `scene` (its box is drawn yellow, not ramped).
         scene: lanes and vehicles (load_scene); None = draw `raster` instead.
         raster: (12, 2, H, W) uint8 of the sample, used when scene is None.
         raster_metres_per_px: the raster's resolution.
+        modes_xy_m (K, 15, 2), mode_probs (K,): a multi-modal prediction (pred_xy_m is its
+            most probable mode); drawn when K > 1.
+        target_pose: (x_m, y_m, heading_rad) of the target in the sample frame (heading a
+            math angle there: pi/2 = straight up); None = the origin, heading up.
     """
     view = view or ViewConfig()
     origin = np.asarray(origin_xy_m, dtype=np.float64)
@@ -295,10 +328,11 @@ def render_scenario(
     else:
         canvas = np.full((height, width, 3), BACKGROUND, np.uint8)
     length_m, width_m = target_size
-    target_box = np.array(
-        [[width_m / 2, length_m / 2], [-width_m / 2, length_m / 2],
-         [-width_m / 2, -length_m / 2], [width_m / 2, -length_m / 2]]
-    )  # fmt: skip
+    pose = (0.0, 0.0, np.pi / 2) if target_pose is None else tuple(map(float, target_pose))
+    target_box = box_corners(
+        np.array([pose[0]]), np.array([pose[1]]), np.array([pose[2]]),
+        np.array([length_m]), np.array([width_m]),
+    )[0]  # fmt: skip
     history = np.asarray(history_xy_m, dtype=np.float64)
     steps = len(history)
     for i, point in enumerate(_fixed(view.to_px(history))):  # older = fainter
@@ -306,12 +340,17 @@ def render_scenario(
         colour = tuple(int(b + (t - b) * alpha) for b, t in zip(BACKGROUND, TARGET, strict=True))
         cv2.circle(canvas, tuple(point), 3 * int(_FIX), colour, -1, cv2.LINE_AA, _SHIFT)
     start = np.zeros((1, 2))
-    _trajectory(canvas, view.to_px(np.vstack([start, future_xy_m])), FUTURE, 3)
+    if len(future_xy_m):
+        _trajectory(canvas, view.to_px(np.vstack([start, future_xy_m])), FUTURE, 3)
     if cv_xy_m is not None:
         _trajectory(canvas, view.to_px(np.vstack([start, cv_xy_m])), CONSTANT_VELOCITY, 2, True)
-    _trajectory(canvas, view.to_px(np.vstack([start, pred_xy_m])), PREDICTION, 3)
+    multi = modes_xy_m is not None and mode_probs is not None and len(modes_xy_m) > 1
+    if pred_xy_m is not None:
+        if multi:
+            _draw_modes(canvas, view, modes_xy_m, mode_probs, pred_xy_m)
+        _trajectory(canvas, view.to_px(np.vstack([start, pred_xy_m])), PREDICTION, 3)
     _draw_box(canvas, view, target_box, TARGET)  # on top: the predictions start under it
-    _legends(canvas, view, with_speed=scene is not None)
+    _legends(canvas, view, with_speed=scene is not None, modes=multi)
 
     header = np.full((view.header_px, width, 3), HEADER_BG, np.uint8)
     _put(header, title, 8, 20, 0.55)
