@@ -36,6 +36,7 @@ COMMANDS = {
     "eval": "evaluate",
     "table": "table",
     "export": "export",
+    "export-av2": "export_av2",
     "bench": "bench",
     "gpu-check": "gpu_check",
     "clean": "clean",

@@ -1,7 +1,7 @@
 """`sapi-sumo clean`: remove the outputs sapi-sumo wrote in a checkout, and nothing else.
 
-Candidates are the children of `data/`, `runs/` (and `runs/<group>/`), `reports/`, the
-`tracks/` folder, `frames/` and, in the package's own checkout, the built networks. A folder is removed only when its marker
+Candidates are the children of `data/`, `runs/` (and `runs/<group>/`), `reports/`, `av2/`
+(Argoverse 2 exports), the `tracks/` folder, `frames/` and, in the package's own checkout, the built networks. A folder is removed only when its marker
 (or its own files, for folders from before the marker) says sapi-sumo wrote it as that kind
 and it holds nothing else; anything else is left in place and named.
 """
@@ -30,16 +30,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _kinds() -> list[FolderKind]:
     from sapi_sumo.commands.render_frame import FRAMES_FOLDER
     from sapi_sumo.data.builder import DATASET_FOLDER
+    from sapi_sumo.data.export_av2 import AV2_FOLDER
     from sapi_sumo.learn.run_folder import RUN_FOLDER
     from sapi_sumo.report.build import REPORT_FOLDER
     from sapi_sumo.sumo.runner import TRACKS_FOLDER
 
-    return [DATASET_FOLDER, RUN_FOLDER, REPORT_FOLDER, TRACKS_FOLDER, FRAMES_FOLDER]
+    return [DATASET_FOLDER, RUN_FOLDER, REPORT_FOLDER, TRACKS_FOLDER, FRAMES_FOLDER, AV2_FOLDER]
 
 
 def _candidates(root: Path) -> list[Path]:
     out: list[Path] = [root / "tracks", root / "frames"]
-    for parent in ("data", "runs", "reports"):
+    for parent in ("data", "runs", "reports", "av2"):
         folder = root / parent
         if folder.is_dir():
             for child in sorted(folder.iterdir()):
@@ -71,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     kept: list[Path] = []
     for path in _candidates(root):
         (removed if remove_owned(path, kinds) else kept).append(path)
-    for parent in ("runs", "data", "reports"):  # folders left empty by the removal
+    for parent in ("runs", "data", "reports", "av2"):  # folders left empty by the removal
         for folder in sorted((root / parent).glob("*/"), reverse=True) if parent == "runs" else []:
             if folder.is_dir() and not any(folder.iterdir()):
                 folder.rmdir()

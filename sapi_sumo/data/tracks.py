@@ -8,8 +8,9 @@ Columns (see runner.TRACK_SCHEMA): time_s, vehicle_id, centre x_m/y_m, heading_r
 angle), speed_mps, accel_mps2, length_m, width_m, vclass, vtype, lane_id, lane_index,
 lane_pos_m (SUMO's, from the lane start to the front bumper), edge_id.
 
-Records are kept at the sample step (horizon.STEP_S): a run recorded more often (for an
-export at 0.1 s) is subsampled here, so the windows always see 0.4 s steps.
+Records are kept at the sample step (horizon.STEP_S): a run recorded more often (for the
+Argoverse 2 export at 0.1 s, `record_period_s = 0.1` in its scenario) is subsampled here, so
+the windows always see 0.4 s steps; `read_run(..., step_s=0.1)` gives the export its steps.
 """
 
 from __future__ import annotations
@@ -61,24 +62,29 @@ def _read_table(path: Path, **kwargs: Any) -> pa.Table:
         raise ConfigError(f"{path}: unreadable tracks ({str(exc).splitlines()[0]})") from None
 
 
-def at_sample_step(table: pa.Table, period_s: float) -> pa.Table:
-    """Rows whose time is a multiple of STEP_S, when records were taken every `period_s`."""
-    if abs(period_s - STEP_S) < 1e-9:
+def at_sample_step(table: pa.Table, period_s: float, step_s: float = STEP_S) -> pa.Table:
+    """Rows whose time is a multiple of `step_s`, when records were taken every `period_s`."""
+    if abs(period_s - step_s) < 1e-9:
         return table
-    every = STEP_S / period_s
+    every = step_s / period_s
     if abs(every - round(every)) > 1e-6:
-        raise ConfigError(f"record_period_s {period_s} does not divide the sample step {STEP_S} s")
+        raise ConfigError(f"record_period_s {period_s} does not divide the step {step_s} s")
     time_s = table["time_s"].to_numpy()
-    ratio = time_s / STEP_S
+    ratio = time_s / step_s
     return table.filter(pa.array(np.abs(ratio - np.round(ratio)) < 1e-6))
 
 
-def read_run(run_dir: str | Path) -> RecordedRun:
-    """Tracks, events and run.json of one run folder, at the sample step."""
+def record_period_s(meta: dict[str, Any]) -> float:
+    """Seconds between two records of a run (its scenario's record_period_s), from run.json."""
+    return float(meta.get("scenario", {}).get("record_period_s", STEP_S))
+
+
+def read_run(run_dir: str | Path, step_s: float = STEP_S) -> RecordedRun:
+    """Tracks, events and run.json of one run folder, every `step_s` (the sample step; the
+    AV2 export asks for 0.1 s, which needs a run recorded at least that often)."""
     folder = Path(run_dir)
     meta = read_run_meta(folder)
-    period = float(meta.get("scenario", {}).get("record_period_s", STEP_S))
-    tracks = at_sample_step(_read_table(folder / "tracks.parquet"), period)
+    tracks = at_sample_step(_read_table(folder / "tracks.parquet"), record_period_s(meta), step_s)
     events = _read_table(folder / "events.parquet").to_pydict()
     columns = {}
     for name in tracks.schema.names:
@@ -140,6 +146,7 @@ __all__ = [
     "at_sample_step",
     "read_run",
     "read_run_meta",
+    "record_period_s",
     "vehicles_at",
     "vehicles_at_times",
 ]

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import gzip
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
@@ -80,6 +80,8 @@ class Junction:
 
     incoming/outgoing: normal edge ids ending / starting here. Whether it is an intersection,
     and with which legs, is `sumo.intersections.find_intersections`' business.
+    shape_xy_m: (P, 2) the junction's outline (SUMO's junction shape), world metres; may be
+        empty.
     """
 
     junction_id: str
@@ -88,6 +90,7 @@ class Junction:
     y_m: float
     incoming: tuple[str, ...]
     outgoing: tuple[str, ...]
+    shape_xy_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), compare=False)
 
 
 @dataclass(frozen=True, eq=False)
@@ -243,6 +246,9 @@ def _convert(path: str, net, change) -> LaneGraph:
             y_m=float(y_m),
             incoming=tuple(e.getID() for e in node.getIncoming() if not e.isSpecial()),
             outgoing=tuple(e.getID() for e in node.getOutgoing() if not e.isSpecial()),
+            shape_xy_m=np.asarray(
+                [point[:2] for point in node.getShape()], dtype=np.float64
+            ).reshape(-1, 2),
         )
     edges = {}
     for edge in net.getEdges(withInternal=True):
