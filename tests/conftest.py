@@ -34,7 +34,9 @@ def tiny_dataset(tmp_path_factory) -> Path:
 def runs(tiny_dataset, tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("runs")
     train(tiny_dataset, root / "cv-tiny", "constant_velocity", TrainConfig(device="cpu"))
-    short = TrainConfig(epochs=1, batch_size=16, max_train_batches_per_epoch=2, device="cpu", seed=0)
+    short = TrainConfig(
+        epochs=1, batch_size=16, max_train_batches_per_epoch=2, device="cpu", seed=0
+    )
     train(tiny_dataset, root / "sapi-tiny", "sapi", short)
     train(tiny_dataset, root / "k6-tiny", "sapi_k6", short)
     return {"cv": root / "cv-tiny", "sapi": root / "sapi-tiny", "k6": root / "k6-tiny"}
@@ -43,7 +45,5 @@ def runs(tiny_dataset, tmp_path_factory) -> dict[str, Path]:
 @pytest.fixture(scope="session")
 def report(runs, tiny_dataset, tmp_path_factory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("reports") / "tiny"
-    results = write_report(
-        [runs["sapi"], runs["cv"], runs["k6"]], tiny_dataset, out, device="cpu"
-    )
+    results = write_report([runs["sapi"], runs["cv"], runs["k6"]], tiny_dataset, out, device="cpu")
     return out, results

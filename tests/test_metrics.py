@@ -307,10 +307,17 @@ def test_multimodal_metrics_match_the_av2_package(k: int) -> None:
     probs = rng.uniform(0.1, 1.0, size=(30, k))
     best = [int(np.argmin(av2_metrics.compute_fde(modes[i], gt[i]))) for i in range(30)]
     expected = {
-        "min_ade_k": np.mean([av2_metrics.compute_ade(modes[i], gt[i])[b] for i, b in enumerate(best)]),
-        "min_fde_k": np.mean([av2_metrics.compute_fde(modes[i], gt[i])[b] for i, b in enumerate(best)]),
+        "min_ade_k": np.mean(
+            [av2_metrics.compute_ade(modes[i], gt[i])[b] for i, b in enumerate(best)]
+        ),
+        "min_fde_k": np.mean(
+            [av2_metrics.compute_fde(modes[i], gt[i])[b] for i, b in enumerate(best)]
+        ),
         "miss_rate_k_2m": np.mean(
-            [av2_metrics.compute_is_missed_prediction(modes[i], gt[i])[b] for i, b in enumerate(best)]
+            [
+                av2_metrics.compute_is_missed_prediction(modes[i], gt[i])[b]
+                for i, b in enumerate(best)
+            ]
         ),
         "brier_min_fde_k": np.mean(
             [

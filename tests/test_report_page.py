@@ -111,6 +111,7 @@ def test_animation_moves_the_target_along_its_track():
     for index, y_m in ((0, -22.0), (11, 0.0), (26, 30.0)):  # first, now (t = 0), last frame
         expected_row = view.header_px + (view.ahead_m - y_m) / view.metres_per_px
         assert _target_row(frames[index]) == pytest.approx(expected_row, abs=2), index
+
     def magenta(frame: np.ndarray) -> bool:  # right of the legend (which has a magenta line)
         return bool((np.abs(frame[:, 200:].astype(int) - (200, 0, 200)).sum(-1) < 10).any())
 

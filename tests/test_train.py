@@ -136,9 +136,7 @@ def test_short_training_lowers_validation_loss(sapi_run: tuple[Path, dict]) -> N
     assert len(resolved["dataset"]["manifest_sha256"]) == 64
 
 
-def test_short_multimodal_training_lowers_validation_loss(
-    data_dir: Path, tmp_path: Path
-) -> None:
+def test_short_multimodal_training_lowers_validation_loss(data_dir: Path, tmp_path: Path) -> None:
     """sapi_k6 through the same loop: its own loss (WTA Huber + CE) falls, so does the ADE of
     its most probable mode, and the checkpoint rebuilds the K = 6 model."""
     config = TrainConfig(epochs=5, batch_size=32, lr=0.003, num_threads=1, warmup_fraction=0.1)

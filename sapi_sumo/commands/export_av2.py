@@ -9,9 +9,7 @@ HELP = "write a dataset's samples as Argoverse 2 scenarios (Parquet + static map
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--data", type=Path, required=True, help="dataset folder (recorded every 0.1 s)"
-    )
+    p.add_argument("--data", type=Path, required=True, help="dataset folder (recorded every 0.1 s)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument(
         "--split",
@@ -20,7 +18,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="split to export (repeatable; default: train, val and test)",
     )
     p.add_argument(
-        "--max-per-split", type=int, default=0, help="at most this many samples per split [0 = all]"
+        "--max-per-split",
+        type=int,
+        default=0,
+        help="at most this many scenarios per split [0 = all]",
     )
     p.add_argument(
         "--map-radius-m",

@@ -155,7 +155,9 @@ class NetworkMap:
         def near(element_id: int) -> bool:
             if radius_m <= 0:
                 return True
-            return bool((np.linalg.norm(self.points[element_id] - centre, axis=1) <= radius_m).any())
+            return bool(
+                (np.linalg.norm(self.points[element_id] - centre, axis=1) <= radius_m).any()
+            )
 
         lanes = {k for k in self.lane_segments if near(k)}
 
@@ -165,7 +167,10 @@ class NetworkMap:
         segments = {}
         for k in sorted(lanes):
             seg = dict(self.lane_segments[k])
-            seg["predecessors"], seg["successors"] = kept(seg["predecessors"]), kept(seg["successors"])
+            seg["predecessors"], seg["successors"] = (
+                kept(seg["predecessors"]),
+                kept(seg["successors"]),
+            )
             for side in ("left_neighbor_id", "right_neighbor_id"):
                 seg[side] = seg[side] if seg[side] in lanes else None
             segments[str(k)] = seg

@@ -2,8 +2,8 @@
 
     summary = export_av2("data/tiny10hz", "av2/tiny10hz")
 
-One scenario per sample of the chosen splits, so the AV2 split is the dataset's (by
-simulation run): `OUT/<split>/<scenario_id>/scenario_<scenario_id>.parquet` and
+One scenario per sample of the chosen splits (or the first `max_per_split` exportable ones,
+in split order), so the AV2 split is the dataset's (by simulation run): `OUT/<split>/<scenario_id>/scenario_<scenario_id>.parquet` and
 `log_map_archive_<scenario_id>.json` (data/av2_map.py), as the av2 package reads them. The
 scenario id is the sample id with "/" as "__". Beside them: `scenarios.csv` (scenario ->
 sample, run, split, focal track, time), `lane_ids_<network>.json` (AV2 lane segment id ->
@@ -221,7 +221,7 @@ def _check_run(data_dir: Path, run_id: str) -> Path:
     return folder
 
 
-def _samples(data_dir: Path, splits: Sequence[str], max_per_split: int) -> dict[str, dict]:
+def _samples(data_dir: Path, splits: Sequence[str]) -> dict[str, dict]:
     info = open_dataset(data_dir)
     chosen = {}
     for split in splits:
@@ -230,9 +230,7 @@ def _samples(data_dir: Path, splits: Sequence[str], max_per_split: int) -> dict[
         if info.split_rows(split) == 0:
             continue
         table = read_split_table(info, split, META)
-        columns = {name: table.column(name).to_pylist() for name in META}
-        count = table.num_rows if max_per_split <= 0 else min(max_per_split, table.num_rows)
-        chosen[split] = {name: values[:count] for name, values in columns.items()}
+        chosen[split] = {name: table.column(name).to_pylist() for name in META}
     return chosen
 
 
@@ -254,7 +252,7 @@ def export_av2(
         raise ConfigError(f"--map-radius-m: {map_radius_m} must be >= 0 (0 = whole network)")
     if out.resolve().is_relative_to(data.resolve()):
         raise ConfigError(f"{out}: inside the dataset folder {data}; choose a folder outside it")
-    samples = _samples(data, splits, max_per_split)
+    samples = _samples(data, splits)
     runs = sorted({r for chosen in samples.values() for r in chosen["run_id"]})
     folders = {run_id: _check_run(data, run_id) for run_id in runs}
     check_writable_folder(out, AV2_FOLDER)
@@ -265,46 +263,72 @@ def export_av2(
     with claim_folder(out, AV2_FOLDER) as claim:
         if overwrite:
             claim.clear()
-        return _write(data, out, samples, folders, map_radius_m)
+        return _write(data, out, samples, folders, map_radius_m, max_per_split)
 
 
-def _write(data, out, samples, folders, map_radius_m) -> dict[str, Any]:
+def _write_scenario(folder: Path, sid: str, table: pa.Table, doc: dict[str, Any]) -> None:
+    def write_parquet(path: Path) -> None:
+        pq.write_table(table, path)
+
+    atomic_write(folder / f"scenario_{sid}.parquet", write_parquet)
+    text = json.dumps(doc, separators=(",", ":"))
+    atomic_write_text(folder / f"log_map_archive_{sid}.json", text)
+
+
+def _focal_xy(table: pa.Table) -> tuple[float, float]:
+    """The target's position at the current timestep (49)."""
+    focal = table["object_category"].to_numpy() == FOCAL
+    i = int(np.flatnonzero(focal & (table["timestep"].to_numpy() == CURRENT_STEP))[0])
+    return table["position_x"][i].as_py(), table["position_y"][i].as_py()
+
+
+def _write(
+    data: Path,
+    out: Path,
+    samples: dict[str, dict],
+    folders: dict[str, Path],
+    map_radius_m: float,
+    max_per_split: int,
+) -> dict[str, Any]:
     maps: dict[Path, NetworkMap] = {}
-    rows, skipped, counts = [], {}, {split: 0 for split in samples}
+    rows: list[list[Any]] = []
+    skipped: dict[str, int] = {}
+    counts = {split: 0 for split in samples}
     loaded: tuple[str, _RunTracks] | None = None
-    total = sum(len(chosen["sample_id"]) for chosen in samples.values())
+
+    def wanted(chosen: dict) -> int:
+        n = len(chosen["sample_id"])
+        return n if max_per_split <= 0 else min(n, max_per_split)
+
+    total = sum(wanted(chosen) for chosen in samples.values())
     bar = progress(total=total, desc="export-av2", unit="scenario")
     try:
         for split, chosen in samples.items():
+            # split order (shards by run), each run's tracks read once
             order = sorted(range(len(chosen["sample_id"])), key=lambda i: chosen["run_id"][i])
             for i in order:
-                run_id = chosen["run_id"][i]
+                if counts[split] == wanted(chosen):
+                    break
+                run_id, sample_id = chosen["run_id"][i], chosen["sample_id"][i]
                 if loaded is None or loaded[0] != run_id:
                     loaded = (run_id, _RunTracks.read(folders[run_id]))
                 tracks = loaded[1]
                 if tracks.network not in maps:
                     maps[tracks.network] = network_map(read_lane_graph(tracks.network))
-                sample_id, target = chosen["sample_id"][i], chosen["vehicle_id"][i]
-                table = scenario_table(tracks, sample_id, target, chosen["time_s"][i])
-                bar.update(1)
+                table = scenario_table(
+                    tracks, sample_id, chosen["vehicle_id"][i], chosen["time_s"][i]
+                )
                 if isinstance(table, str):
                     skipped[table] = skipped.get(table, 0) + 1
                     continue
                 sid = scenario_id(sample_id)
-                folder = out / split / sid
-                atomic_write(folder / f"scenario_{sid}.parquet", lambda p, t=table: pq.write_table(t, p))
-                focal = np.flatnonzero(
-                    (np.asarray(table["track_id"]) == target)
-                    & (np.asarray(table["timestep"]) == CURRENT_STEP)
-                )[0]
-                centre = (table["position_x"][focal].as_py(), table["position_y"][focal].as_py())
-                doc = maps[tracks.network].document(centre, map_radius_m)
-                text = json.dumps(doc, separators=(",", ":"))
-                atomic_write_text(folder / f"log_map_archive_{sid}.json", text)
-                rows.append([split, sid, sample_id, run_id, target, chosen["time_s"][i],
-                             network_stem(tracks.network),
-                             len(set(table["track_id"].to_pylist()))])  # fmt: skip
+                doc = maps[tracks.network].document(_focal_xy(table), map_radius_m)
+                _write_scenario(out / split / sid, sid, table, doc)
+                tracks_in = len(set(table["track_id"].to_pylist()))
+                rows.append([split, sid, sample_id, run_id, chosen["vehicle_id"][i],
+                             chosen["time_s"][i], network_stem(tracks.network), tracks_in])  # fmt: skip
                 counts[split] += 1
+                bar.update(1)
     finally:
         bar.close()
     for network, net_map in maps.items():
@@ -319,7 +343,11 @@ def _write(data, out, samples, folders, map_radius_m) -> dict[str, Any]:
     atomic_write_text(out / "scenarios.csv", buffer.getvalue())
     info = open_dataset(data)
     summary = {
-        "dataset": {"path": str(data), "name": info.name, "manifest_sha256": info.manifest_sha256()},
+        "dataset": {
+            "path": str(data),
+            "name": info.name,
+            "manifest_sha256": info.manifest_sha256(),
+        },
         "scenarios": counts,
         "skipped": dict(sorted(skipped.items())),
         "format": {"timesteps": NUM_TIMESTEPS, "observed": OBSERVED_STEPS, "step_s": AV2_STEP_S},

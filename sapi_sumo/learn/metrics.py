@@ -255,7 +255,11 @@ def _check_modes(modes: Any, probs: Any, gt: Any) -> tuple[np.ndarray, np.ndarra
     if probs_a.shape != (n, k) or (probs_a < 0).any():
         raise ValueError(f"probs {probs_a.shape}: need (N, K) = {(n, k)} values >= 0")
     total = probs_a.sum(axis=1, keepdims=True)
-    return modes_a, np.divide(probs_a, total, out=np.full_like(probs_a, 1 / k), where=total > 0), gt_a
+    return (
+        modes_a,
+        np.divide(probs_a, total, out=np.full_like(probs_a, 1 / k), where=total > 0),
+        gt_a,
+    )
 
 
 def best_mode(modes: Any, gt: Any) -> np.ndarray:

@@ -241,7 +241,9 @@ def _draw_modes(canvas, view: ViewConfig, modes_xy_m, mode_probs, pred_xy_m) -> 
         if k == top:
             continue
         alpha = 0.35 + 0.65 * float(np.clip(probs[k] / max(probs[top], 1e-9), 0.0, 1.0))
-        colour = tuple(int(b + (t - b) * alpha) for b, t in zip(BACKGROUND, PREDICTION, strict=True))
+        colour = tuple(
+            int(b + (t - b) * alpha) for b, t in zip(BACKGROUND, PREDICTION, strict=True)
+        )
         points = _fixed(view.to_px(np.vstack([start, modes[k]])))
         cv2.polylines(canvas, [points], False, colour, 1, cv2.LINE_AA, _SHIFT)
     for k in range(len(modes)):
