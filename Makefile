@@ -25,6 +25,7 @@ OVERWRITE ?=
 BACKEND  ?=
 NPROC    ?=
 GPU_DATA ?= data/paper
+AV2_OUT  ?= av2/$(notdir $(DATA))
 
 comma := ,
 density_args  = $(foreach d,$(subst $(comma), ,$(DENSITY)),--density $(d))
@@ -34,7 +35,7 @@ overwrite_arg = $(if $(OVERWRITE),--overwrite)
 backend_arg   = $(if $(BACKEND),--backend $(BACKEND))
 train_launch  = $(if $(NPROC),$(PY) -m torch.distributed.run --standalone --nproc_per_node=$(NPROC),$(PY))
 
-.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval table demo test lint bench gpu-check clean
+.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval table export-av2 demo test lint bench gpu-check clean
 
 setup: $(VENV)/.installed
 
@@ -69,6 +70,10 @@ train-all: setup
 
 eval: setup
 	$(PY) -m sapi_sumo eval --data $(DATA) --runs '$(RUNS)' $(if $(REPORT),--report $(REPORT)) $(overwrite_arg)
+
+# A dataset recorded every 0.1 s as Argoverse 2 scenarios (README, "Argoverse 2 export").
+export-av2: setup
+	$(PY) -m sapi_sumo export-av2 --data $(DATA) --out $(AV2_OUT) $(overwrite_arg)
 
 # The whole chain at a small size: networks, dataset, SAPI + constant velocity, report.
 demo: setup

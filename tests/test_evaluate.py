@@ -157,6 +157,28 @@ def test_render_scenario_draws_every_trajectory():
     assert tuple(image[v[1], u[1]]) == (40, 170, 40)  # true future: green
 
 
+def test_render_scenario_draws_every_mode_with_its_probability():
+    history = np.stack([np.zeros(12), np.arange(-11, 1) * 2.0], axis=1)
+    future = np.stack([np.zeros(15), np.arange(1, 16) * 2.0], axis=1)
+    right = np.stack([np.arange(1, 16) * 2.0, np.zeros(15) + 1.0], axis=1)  # a right turn
+    modes, probs = np.stack([future, right]), np.array([0.8, 0.2])
+    common = dict(
+        origin_xy_m=(0.0, 0.0), heading_rad=0.0, history_xy_m=history, future_xy_m=future,
+        pred_xy_m=future, cv_xy_m=None, title="modes",
+    )  # fmt: skip
+    with_modes = render_scenario(**common, modes_xy_m=modes, mode_probs=probs)
+    without = render_scenario(**common)
+    view = ViewConfig()
+    u, v = np.rint(view.to_px(np.array([15.0, 1.0]))).astype(int)
+    b, g, r = with_modes[v + view.header_px, u].astype(int)
+    assert r > g + 40 and b > g + 40  # a magenta tint: the less probable mode's line
+    assert tuple(without[v + view.header_px, u]) != (b, g, r)
+    # its probability is written at its end: text pixels appear there only with the modes
+    eu, ev = np.rint(view.to_px(right[-1])).astype(int)
+    patch = (slice(ev + view.header_px - 8, ev + view.header_px + 8), slice(eu + 4, eu + 40))
+    assert (with_modes[patch] != without[patch]).any()
+
+
 def _meta(rows: list[tuple[str, float, bool, bool]]) -> dict[str, np.ndarray]:
     movement, speed, lane_change, stops = zip(*rows, strict=True)
     return {

@@ -61,5 +61,5 @@ def run(args: argparse.Namespace) -> int:
         runs, args.data, report, split=args.split, device=args.device, overwrite=args.overwrite
     )
     print(results["markdown_table"])
-    print(f"report: {report}")
+    print(f"report: {report}  (open {report / 'index.html'} in a browser)")
     return 0
