@@ -197,3 +197,24 @@ def test_most_probable_mode_is_the_one_of_highest_logit() -> None:
     assert torch.equal(most_probable(single), single)
     modes, probs = as_modes(single)
     assert torch.equal(modes[:, 0], single) and torch.equal(probs, torch.ones(2, 1))
+
+
+def test_onnx_export_of_the_multimodal_sapi_keeps_its_modes(tmp_path) -> None:
+    pytest.importorskip("onnxruntime")
+    from sapi_sumo.learn.export import (
+        PARITY_TOLERANCE_M,
+        example_inputs,
+        export_onnx,
+        onnx_session,
+        parity_max_abs_m,
+    )
+
+    torch.manual_seed(0)
+    model = create_model("sapi_k6").eval()
+    path = export_onnx(model, tmp_path / "sapi_k6.onnx")
+    assert parity_max_abs_m(model, path) < PARITY_TOLERANCE_M  # both outputs
+    session = onnx_session(path)
+    assert [o.name for o in session.get_outputs()] == ["modes", "mode_logits"]
+    raster, history = example_inputs(model, 5)
+    modes, logits = session.run(None, {"raster": raster.numpy(), "history": history.numpy()})
+    assert modes.shape == (5, 6, N, 2) and logits.shape == (5, 6)

@@ -4,8 +4,8 @@
     parity_max_abs_m(model, path)            # largest |onnx - torch| over a random batch, m
 
 The ONNX graph takes the model's own inputs, `raster` uint8 (B, 12, C, H, W) and `history`
-float32 (B, 12, 2), and returns `future` float32 (B, 15, 2) metres; the batch axis is
-dynamic. Why ONNX (and `torch.onnx.export(dynamo=True)`): onnxruntime runs it on any CPU,
+float32 (B, 12, 2), and returns `future` float32 (B, 15, 2) metres (a multi-modal model:
+`modes` (B, K, 15, 2) metres and `mode_logits` (B, K)); the batch axis is dynamic. Why ONNX (and `torch.onnx.export(dynamo=True)`): onnxruntime runs it on any CPU,
 GPU or vehicle computer without PyTorch, the graph keeps both inputs for every model (so
 one caller serves the whole zoo), and the exporter is the one PyTorch maintains. SAPI's
 Conv3d is exported as a Conv3d (`fold_conv3d = False`): the CPU fold computes its weight at
@@ -73,7 +73,7 @@ def export_onnx(model: TrajectoryModel, path: str | os.PathLike[str]) -> Path:
                     example_inputs(model, 2),  # batch 2: a batch of 1 would be frozen static
                     dynamo=True,
                     input_names=["raster", "history"],
-                    output_names=["future"],
+                    output_names=output_names(model),
                     dynamic_shapes={"raster": {0: batch}, "history": {0: batch}},
                 )
                 if program is None:  # only the legacy exporter returns nothing
@@ -84,6 +84,11 @@ def export_onnx(model: TrajectoryModel, path: str | os.PathLike[str]) -> Path:
     finally:
         if has_fold:
             setattr(model, "fold_conv3d", previous)  # noqa: B010
+
+
+def output_names(model: TrajectoryModel) -> list[str]:
+    """Names of the ONNX graph's outputs: one prediction, or K modes and their logits."""
+    return ["modes", "mode_logits"] if model.num_modes > 1 else ["future"]
 
 
 def onnx_session(path: str | os.PathLike[str], threads: int = 0):
@@ -100,10 +105,11 @@ def parity_max_abs_m(model: TrajectoryModel, path: str | os.PathLike[str], batch
     """Largest |onnxruntime - PyTorch| of the predictions on a random batch, metres."""
     raster, history = example_inputs(model, batch, seed=1)
     session = onnx_session(path)
-    got = session.run(None, {"raster": raster.numpy(), "history": history.numpy()})[0]
+    got = session.run(None, {"raster": raster.numpy(), "history": history.numpy()})
     with torch.no_grad():
-        want = model.eval()(raster, history).numpy()
-    return float(np.abs(got - want).max())
+        out = model.eval()(raster, history)
+    want = list(out) if isinstance(out, tuple) else [out]  # a multi-modal model's outputs
+    return max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, want, strict=True))
 
 
 def latency_ms(call: Callable[[], object], repeats: int = 50) -> float:
@@ -151,5 +157,6 @@ __all__ = [
     "example_inputs",
     "export_onnx",
     "onnx_session",
+    "output_names",
     "parity_max_abs_m",
 ]
