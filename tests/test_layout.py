@@ -118,6 +118,7 @@ def test_every_command_resolves_to_its_module(name):
         + (["--tracks", "t"] if name == "render-frame" else [])
         + (["--run", "r"] if name == "export" else [])
         + (["--data", "d", "--out", "o"] if name == "export-av2" else [])
+        + (["--run", "r"] if name == "export" else [])
     )
     assert args.command == name
 
