@@ -300,8 +300,9 @@ def _write(
         n = len(chosen["sample_id"])
         return n if max_per_split <= 0 else min(n, max_per_split)
 
-    total = sum(wanted(chosen) for chosen in samples.values())
-    bar = progress(total=total, desc="export-av2", unit="scenario")
+    # one tick per sample looked at (a limit stops a split early: no total then)
+    total = sum(len(chosen["sample_id"]) for chosen in samples.values())
+    bar = progress(total=None if max_per_split > 0 else total, desc="export-av2", unit="sample")
     try:
         for split, chosen in samples.items():
             # split order (shards by run), each run's tracks read once
@@ -318,6 +319,7 @@ def _write(
                 table = scenario_table(
                     tracks, sample_id, chosen["vehicle_id"][i], chosen["time_s"][i]
                 )
+                bar.update(1)
                 if isinstance(table, str):
                     skipped[table] = skipped.get(table, 0) + 1
                     continue
@@ -328,7 +330,6 @@ def _write(
                 rows.append([split, sid, sample_id, run_id, chosen["vehicle_id"][i],
                              chosen["time_s"][i], network_stem(tracks.network), tracks_in])  # fmt: skip
                 counts[split] += 1
-                bar.update(1)
     finally:
         bar.close()
     for network, net_map in maps.items():
