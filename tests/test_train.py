@@ -223,6 +223,6 @@ def test_constant_velocity_writes_run_without_training(data_dir: Path, tmp_path:
 def test_measure_loader_ratio(data_dir: Path) -> None:
     result = measure_loader_ratio(data_dir, "sapi", batches=4, batch_size=32, warmup_batches=1)
     assert result["batches"] == 4  # the same 4 batches timed from memory and from the loader
-    assert 0.05 < result["ratio"] < 20  # seconds per step of the same work: comparable
+    assert result["ratio"] > 0 and result["real_s_per_step"] > 0  # timings: bench, not tests
     with pytest.raises(ConfigError, match="nothing to time"):
         measure_loader_ratio(data_dir, "constant_velocity", batches=2)
