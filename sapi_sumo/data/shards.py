@@ -168,7 +168,7 @@ def open_shard(info: DatasetInfo, shard: ShardInfo) -> pq.ParquetFile:
 def _decode(table: pa.Table, raster_shape: Sequence[int], source: Path) -> dict[str, np.ndarray]:
     """Arrays of one row group: raster uint8 (N,12,2,H,W), history (N,12,2), future (N,15,2)."""
     n = table.num_rows
-    raster_col = table.column("raster").combine_chunks()
+    raster_col = _one_chunk(table.column("raster"))
     if raster_col.null_count:
         raise ConfigError(f"{source}: null rasters")
     nbytes = int(np.prod(raster_shape))
@@ -181,10 +181,15 @@ def _decode(table: pa.Table, raster_shape: Sequence[int], source: Path) -> dict[
         ("history_xy_m", "history", HISTORY_STEPS),
         ("future_xy_m", "future", FUTURE_STEPS),
     ):
-        values = table.column(column).combine_chunks().flatten()  # honours the array offset
+        values = _one_chunk(table.column(column)).flatten()  # honours the array offset
         out[key] = values.to_numpy(zero_copy_only=False).astype(np.float32, copy=False)
         out[key] = out[key].reshape(n, steps, 2)
     return out
+
+
+def _one_chunk(column: pa.ChunkedArray) -> pa.Array:
+    """The column as one array: a row group read gives one chunk, taken as is (no copy)."""
+    return column.chunk(0) if column.num_chunks == 1 else column.combine_chunks()
 
 
 def read_group(

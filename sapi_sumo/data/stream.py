@@ -35,26 +35,57 @@ from sapi_sumo.data.shards import open_shard, read_group
 DEFAULT_BUFFER_GROUPS = 4
 
 
-def _gather(groups: list[dict[str, np.ndarray]], rows: np.ndarray) -> dict[str, np.ndarray]:
-    """Rows `rows` (positions in the groups laid end to end) copied once into new arrays.
+class _Pool:
+    """Rows waiting to be dealt out: decoded row groups, and which of their rows are left.
 
-    Gathering straight from each group avoids concatenating the whole buffer first, which
-    would copy every raster of the buffer once more per refill.
+    A row of the pool is (group, row in that group); gathering a batch copies each sample's
+    arrays exactly once, straight from its group into the batch, and the remainder of a
+    buffer stays in its groups (no copy) until the next buffer deals it out.
     """
-    sizes = np.array([len(g["index"]) for g in groups])
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    owner = np.searchsorted(starts, rows, side="right") - 1  # (len(rows),) group of each row
-    local = rows - starts[owner]
-    out = {}
-    for key, first in groups[0].items():
-        if len(groups) == 1:
-            out[key] = first[local]
-            continue
-        out[key] = np.empty((len(rows), *first.shape[1:]), first.dtype)
-        for g in np.unique(owner):
-            mask = owner == g
-            out[key][mask] = groups[g][key][local[mask]]
-    return out
+
+    def __init__(self) -> None:
+        self.groups: list[dict[str, np.ndarray]] = []
+        self.group_of = np.zeros(0, np.int64)
+        self.row_of = np.zeros(0, np.int64)
+        self.parts = 0  # row groups added, plus one for a kept remainder: the buffer's fill
+
+    def __len__(self) -> int:
+        return len(self.group_of)
+
+    def add(self, arrays: dict[str, np.ndarray]) -> None:
+        n = len(arrays["index"])
+        self.group_of = np.concatenate([self.group_of, np.full(n, len(self.groups))])
+        self.row_of = np.concatenate([self.row_of, np.arange(n)])
+        self.groups.append(arrays)
+        self.parts += 1
+
+    def take(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        """The pool's rows `rows` (in that order) as new arrays."""
+        groups, rows_in = self.group_of[rows], self.row_of[rows]
+        out = {}
+        for key, first in self.groups[0].items():
+            if len(self.groups) == 1:
+                out[key] = first[rows_in]
+                continue
+            out[key] = np.empty((len(rows), *first.shape[1:]), first.dtype)
+            if first[0].nbytes >= 4096:  # rasters: one copy per sample, row by row
+                for i, (g, r) in enumerate(zip(groups.tolist(), rows_in.tolist(), strict=True)):
+                    out[key][i] = self.groups[g][key][r]
+            else:  # small arrays: per group, in place
+                for g in np.unique(groups):
+                    mask = groups == g
+                    out[key][mask] = self.groups[g][key][rows_in[mask]]
+        return out
+
+    def keep(self, rows: np.ndarray) -> _Pool:
+        """A pool of only `rows` (in that order); groups nobody needs any more are dropped."""
+        kept = _Pool()
+        used, compact = np.unique(self.group_of[rows], return_inverse=True)
+        kept.groups = [self.groups[g] for g in used.tolist()]
+        kept.group_of = compact.astype(np.int64).reshape(-1)
+        kept.row_of = self.row_of[rows]
+        kept.parts = 1 if len(rows) else 0
+        return kept
 
 
 def _to_tensors(arrays: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
@@ -145,29 +176,29 @@ class ShardStream(IterableDataset):
         rng = np.random.default_rng([self.seed, self.epoch, stream_id, 1])
         shards = self.info.split_shards(self.split)
         files: dict[int, pq.ParquetFile] = {}
-        pending: list[dict[str, np.ndarray]] = []
+        pool = _Pool()
         for position, (shard_index, group, offset, rows) in enumerate(units):
             shard = shards[shard_index]
             if shard_index not in files:
                 files[shard_index] = open_shard(self.info, shard)
             arrays = read_group(files[shard_index], group, self.info, shard.path)
             arrays["index"] = np.arange(offset, offset + rows, dtype=np.int64)
-            pending.append(arrays)
+            pool.add(arrays)
             last = position == len(units) - 1
-            if not last and self.shuffle and len(pending) < self.buffer_groups:
+            if not last and self.shuffle and pool.parts < self.buffer_groups:
                 continue
-            pool_rows = sum(len(p["index"]) for p in pending)
+            pool_rows = len(pool)
             order = rng.permutation(pool_rows) if self.shuffle else np.arange(pool_rows)
             full = pool_rows // self.batch_size * self.batch_size
             for start in range(0, full, self.batch_size):
-                yield _to_tensors(_gather(pending, order[start : start + self.batch_size]))
+                yield _to_tensors(pool.take(order[start : start + self.batch_size]))
             rest = order[full:]
             if last:
                 if len(rest) and not self.drop_last:
-                    yield _to_tensors(_gather(pending, rest))
-                pending = []
+                    yield _to_tensors(pool.take(rest))
+                pool = _Pool()
             else:  # keep the remainder (under one batch) for the next buffer
-                pending = [_gather(pending, rest)] if len(rest) else []
+                pool = pool.keep(rest)
 
 
 def make_loader(
