@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     from sapi_sumo.parallel import check_workers
     from sapi_sumo.progress import progress
     from sapi_sumo.sumo.build import check_net_file, resolve_network
-    from sapi_sumo.sumo.runner import TRACKS_FOLDER, run_many
+    from sapi_sumo.sumo.runner import TRACKS_FOLDER, check_scenario, run_many
     from sapi_sumo.sumo.scenario import generic_scenario, load_scenario, scenario_names
 
     if args.net:
@@ -77,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
     workers = check_workers(args.workers)
     for network in sorted({s.scenario.network for s in specs}):
         resolve_network(network)  # a broken network fails before anything is written
+    for scenario in {s.scenario.name: s.scenario for s in specs}.values():
+        check_scenario(scenario)  # closures and signal programmes against the network
     with claim_folder(args.out, TRACKS_FOLDER) as claim:
         bar = progress(total=len(specs), desc="simulate", unit="run")
 

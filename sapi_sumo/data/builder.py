@@ -43,7 +43,7 @@ from sapi_sumo.parallel import check_backend, check_workers, run_tasks
 from sapi_sumo.progress import progress
 from sapi_sumo.sumo.binaries import sumo_version
 from sapi_sumo.sumo.build import resolve_network
-from sapi_sumo.sumo.runner import RUN_FILES, run_simulation
+from sapi_sumo.sumo.runner import RUN_FILES, check_scenario, run_simulation
 
 log = logging.getLogger(__name__)
 
@@ -148,6 +148,8 @@ def build_dataset(
         check_workers(workers)
     for network in sorted({t.scenario.network for t in tasks}):
         resolve_network(network)  # a broken network fails here, before the folder is touched
+    for scenario in {t.scenario.name: t.scenario for t in tasks}.values():
+        check_scenario(scenario)  # closures and signal programmes against the network
     t0 = time.perf_counter()
     with claim_folder(root, DATASET_FOLDER, scratch=("config.json",)) as claim:
         resolved = _pin_config(claim, resolved, overwrite)
@@ -194,8 +196,11 @@ def _pin_config(claim, resolved: dict, overwrite: bool) -> dict:
     root, path = claim.path, claim.path / "config.json"
     previous = read_json(path)
     wanted = json.loads(json.dumps(resolved))
-    if isinstance(previous, dict) and previous.get("dataset") == wanted["dataset"]:
-        return previous
+    # a key the folder's config predates (it was made before the key existed) is its default
+    defaults = json.loads(json.dumps(to_dict(DatasetConfig())))
+    if isinstance(previous, dict) and isinstance(previous.get("dataset"), dict):
+        if {**defaults, **previous["dataset"]} == wanted["dataset"]:
+            return previous
     has_results = any(root.glob("*/*.parquet")) or any((root / "tracks").glob("*/run.json"))
     if has_results or (root / "manifest.json").exists():
         if not overwrite:

@@ -9,6 +9,7 @@ from typing import Any
 
 from sapi_sumo.config import dataclass_from_table, require
 from sapi_sumo.data.schema import SPLITS, RasterShape
+from sapi_sumo.scene.lra import LRA_MODES
 
 
 @dataclass(frozen=True)
@@ -32,8 +33,12 @@ class DatasetConfig:
     workers: int = 0  # 0 = all cores
     net: str = ""  # any .net.xml instead of the shipped scenarios
     max_samples: Mapping[str, int] = field(default_factory=dict)  # per split; {} = all
+    # Right of way in the LRA (issue 12): "static" = the paper's (today's bytes), "signal" =
+    # channel 0 cut at red lights, "signal_channel" = a third channel with the signal state.
+    lra: str = "static"
 
     def __post_init__(self) -> None:
+        require(self.lra in LRA_MODES, "lra", self.lra, f"must be one of {list(LRA_MODES)}")
         for key in ("duration_s", "max_distance_to_junction_m", "metres_per_px", "d_m"):
             require(getattr(self, key) > 0, key, getattr(self, key), "must be > 0")
         require(self.warmup_s >= 0, "warmup_s", self.warmup_s, "must be >= 0")
@@ -73,7 +78,8 @@ class DatasetConfig:
 
     @property
     def raster_shape(self) -> RasterShape:
-        return RasterShape(self.height_px, self.width_px)
+        channels = 3 if self.lra == "signal_channel" else 2
+        return RasterShape(self.height_px, self.width_px, channels)
 
 
 def dataset_config(profile: Mapping[str, Any]) -> DatasetConfig:

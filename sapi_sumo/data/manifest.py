@@ -49,7 +49,7 @@ class DatasetInfo:
 
     root: Path
     name: str
-    raster_shape: tuple[int, int, int, int]  # (12, 2, H, W)
+    raster_shape: tuple[int, int, int, int]  # (12, C, H, W), C = 2 or 3 (signal channel)
     metres_per_px: float
     shards: dict[str, tuple[ShardInfo, ...]]  # split -> shards in manifest order
     counts: dict[str, Any]
@@ -58,6 +58,16 @@ class DatasetInfo:
     @property
     def raster_hw(self) -> tuple[int, int]:
         return self.raster_shape[2], self.raster_shape[3]
+
+    @property
+    def raster_channels(self) -> int:
+        return self.raster_shape[1]
+
+    @property
+    def lra(self) -> str:
+        """What channel 0 holds: "static" (also for manifests from before the option),
+        "signal" or "signal_channel" (scene/lra.py)."""
+        return str(self.manifest.get("lra", "static"))
 
     def split_rows(self, split: str) -> int:
         return sum(s.rows for s in self.split_shards(split))
@@ -79,6 +89,7 @@ class DatasetInfo:
             "manifest_sha256": self.manifest_sha256(),
             "raster_shape": list(self.raster_shape),
             "metres_per_px": self.metres_per_px,
+            "lra": self.lra,
         }
 
 
@@ -107,8 +118,8 @@ def open_dataset(path: str | Path, *, verify_hashes: bool = False) -> DatasetInf
         raise ConfigError(f"{manifest_path}: malformed manifest (not a JSON object)")
     try:
         shape = tuple(int(v) for v in manifest["raster_shape"])
-        if len(shape) != 4 or shape[:2] != (HISTORY_STEPS, 2) or min(shape) < 1:
-            raise ValueError(f"raster_shape {list(shape)} is not [12, 2, H, W]")
+        if len(shape) != 4 or shape[0] != HISTORY_STEPS or shape[1] not in (2, 3) or min(shape) < 1:
+            raise ValueError(f"raster_shape {list(shape)} is not [12, 2 or 3, H, W]")
         shards: dict[str, list[ShardInfo]] = {}
         for entry in manifest["shards"]:
             shard = ShardInfo(
@@ -187,6 +198,7 @@ def build_manifest(
         "raster_shape": list(config.raster_shape.shape),
         "metres_per_px": config.metres_per_px,
         "d_m": config.d_m,
+        "lra": config.lra,
         "config": resolved,
         "versions": {
             "sapi_sumo": sapi_sumo.__version__,

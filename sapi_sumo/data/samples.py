@@ -2,7 +2,9 @@
 
 Every (vehicle, step) that some window's history needs is rasterised exactly once, step by
 step, with all targets of a step in one call; windows then gather their 12 frames.
-Trajectories are moved into the target's frame at its last history step.
+Trajectories are moved into the target's frame at its last history step. Each step's
+frames see that step's traffic-light states (used by `lra = "signal"` and "signal_channel")
+and the lanes closed then (left out of the LRA in every mode).
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import pyarrow as pa
 
 from sapi_sumo.data.plan import Task
 from sapi_sumo.data.schema import sample_schema
-from sapi_sumo.data.tracks import read_run
+from sapi_sumo.data.tracks import read_right_of_way, read_run
 from sapi_sumo.data.windows import find_windows
 from sapi_sumo.horizon import HISTORY_STEPS, STEP_S
 from sapi_sumo.scene.frames import world_to_ego_batch
@@ -47,10 +49,14 @@ def samples_table(task: Task) -> pa.Table:
     )
     k = len(windows.rows)
     raster_cfg = RasterConfig(
-        height_px=cfg.height_px, width_px=cfg.width_px, metres_per_px=cfg.metres_per_px, d_m=cfg.d_m
+        height_px=cfg.height_px,
+        width_px=cfg.width_px,
+        metres_per_px=cfg.metres_per_px,
+        d_m=cfg.d_m,
+        lra=cfg.lra,
     )
     shape = cfg.raster_shape
-    schema = sample_schema(shape, cfg.metres_per_px, cfg.d_m)
+    schema = sample_schema(shape, cfg.metres_per_px, cfg.d_m, cfg.lra)
     if k == 0:
         return schema.empty_table()
 
@@ -59,13 +65,16 @@ def samples_table(task: Task) -> pa.Table:
     needed = np.unique(hist_rows)
     frame_of = np.full(len(cols["time_s"]), -1, dtype=np.int64)
     frame_of[needed] = np.arange(len(needed))
-    frames = np.zeros((len(needed), 2, cfg.height_px, cfg.width_px), dtype=np.uint8)
+    frames = np.zeros((len(needed), *shape.shape[1:]), dtype=np.uint8)
     rasteriser = Rasteriser(graph, raster_cfg)
     time_s = cols["time_s"]
     step_order = np.argsort(time_s, kind="stable")
     bounds = np.flatnonzero(np.diff(time_s[step_order])) + 1
     lane_ids, vclass = cols["lane_id"].astype(str), cols["vclass"].astype(str)
-    for rows in np.split(step_order, bounds):
+    step_rows = np.split(step_order, bounds)
+    step_times = np.array([time_s[rows[0]] for rows in step_rows])
+    signal_states, closed = read_right_of_way(spec.out_dir, step_times)
+    for rows, states, closed_now in zip(step_rows, signal_states, closed, strict=True):
         targets_global = rows[frame_of[rows] >= 0]
         if len(targets_global) == 0:
             continue
@@ -81,9 +90,11 @@ def samples_table(task: Task) -> pa.Table:
             list(lane_ids[rows]),
             cols["lane_pos_m"][rows],
             list(vclass[rows]),
+            signal_states=states if cfg.lra != "static" else None,
+            closed_lane_ids=closed_now,
         )
         frames[frame_of[targets_global]] = out
-    raster = frames[frame_of[hist_rows]]  # (K, 12, 2, H, W)
+    raster = frames[frame_of[hist_rows]]  # (K, 12, C, H, W)
 
     # Trajectories in the target's frame at the last history step.
     xy = np.stack([cols["x_m"], cols["y_m"]], axis=1)

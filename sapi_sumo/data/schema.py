@@ -14,7 +14,11 @@ Frames and units
   sample frame): channel 0 = legally reachable areas (0 or 255), channel 1 = surrounding
   traffic (0 where empty, else 255 * (1 - exp(-1 / (0.01 * s * v^2 + 1))), s = footprint
   area m^2, v = speed m/s). Row 0 is the far end ahead; the target sits at the bottom-middle.
-  Stored as `raster` = fixed-size binary of 12 * 2 * H * W bytes, C order (12, 2, H, W).
+  Stored as `raster` = fixed-size binary of 12 * C * H * W bytes, C order (12, C, H, W).
+  C = 2, or 3 with `lra = "signal_channel"`: channel 2 = the signal state of the signalised
+  connections the LRA crosses (64 r, 96 u, 128 y, 160 s, 192 g, 255 G; scene/lra.py).
+  The `lra` option (static | signal | signal_channel, scene/lra.py) says what channel 0
+  holds: "static" the paper's map-only LRA, "signal" the LRA cut at red lights.
 
 Columns
   sample_id           str     "<run_id>/<vehicle_id>/<step of the last history point>"
@@ -37,10 +41,15 @@ Columns
   origin_x_m, origin_y_m, origin_heading_rad  float64  the sample frame in the world
   history_xy_m        list<float32>[24]  (12, 2) in the sample frame; the last row is (0, 0)
   future_xy_m         list<float32>[30]  (15, 2) in the sample frame
-  raster              binary[12*2*H*W]   uint8 (12, 2, H, W)
+  raster              binary[12*C*H*W]   uint8 (12, C, H, W)
 
-Schema metadata (key `sapi_sumo`): JSON with schema_version, raster_shape [12, 2, H, W],
-metres_per_px, d_m, step_s.
+Schema metadata (key `sapi_sumo`): JSON with schema_version, raster_shape [12, C, H, W],
+metres_per_px, d_m, step_s, and `lra` unless it is "static" (so a static dataset keeps the
+bytes it had before the option existed; a missing `lra` means "static").
+
+Derived label (not stored; `starts_future`): the target moves off during the future: its
+speed is below 0.5 m/s at the last history step or a future step, and above 2 m/s at a later
+future step (speeds from the 0.4 s displacements; the last history step uses `speed_mps`).
 """
 
 from __future__ import annotations
@@ -48,6 +57,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
+import numpy as np
 import pyarrow as pa
 
 from sapi_sumo.horizon import FUTURE_STEPS, HISTORY_STEPS, STEP_S
@@ -75,7 +85,9 @@ class RasterShape:
         return self.steps * self.channels * self.height_px * self.width_px
 
 
-def sample_schema(raster: RasterShape, metres_per_px: float, d_m: float) -> pa.Schema:
+def sample_schema(
+    raster: RasterShape, metres_per_px: float, d_m: float, lra: str = "static"
+) -> pa.Schema:
     fields = [
         ("sample_id", pa.string()),
         ("split", pa.string()),
@@ -108,7 +120,35 @@ def sample_schema(raster: RasterShape, metres_per_px: float, d_m: float) -> pa.S
         "d_m": d_m,
         "step_s": STEP_S,
     }
+    if lra != "static":
+        meta["lra"] = lra
     return pa.schema(fields, metadata={METADATA_KEY: json.dumps(meta, sort_keys=True).encode()})
+
+
+STOPPED_MPS = 0.5  # below: stopped (as `stops_future`)
+MOVING_MPS = 2.0  # above: moving off
+
+
+def starts_future(
+    history_xy_m: np.ndarray, future_xy_m: np.ndarray, speed_mps: np.ndarray
+) -> np.ndarray:
+    """(N,) bool: the derived `starts_future` label (module docstring) of N samples.
+
+    history_xy_m (N, 12, 2) and future_xy_m (N, 15, 2) in the sample frame, metres;
+    speed_mps (N,) the target's speed at the last history step.
+    """
+    future = np.asarray(future_xy_m, dtype=np.float64)
+    last = np.asarray(history_xy_m, dtype=np.float64)[:, -1:]
+    steps = np.diff(np.concatenate([last, future], axis=1), axis=1)
+    speed = np.concatenate(
+        [
+            np.asarray(speed_mps, np.float64)[:, None],
+            np.hypot(steps[..., 0], steps[..., 1]) / STEP_S,
+        ],
+        axis=1,
+    )  # (N, 16): last history step, then every future step
+    stopped_before = np.maximum.accumulate(speed < STOPPED_MPS, axis=1)
+    return np.asarray((stopped_before[:, :-1] & (speed[:, 1:] > MOVING_MPS)).any(axis=1))
 
 
 def schema_metadata(schema: pa.Schema, source: str) -> dict:

@@ -155,6 +155,11 @@ def open_shard(info: DatasetInfo, shard: ShardInfo) -> pq.ParquetFile:
             f"{shard.path}: raster shape {meta.get('raster_shape')} differs from the manifest's "
             f"{list(info.raster_shape)}"
         )
+    if meta.get("lra", "static") != info.lra:
+        raise ConfigError(
+            f"{shard.path}: lra {meta.get('lra', 'static')!r} differs from the manifest's "
+            f"{info.lra!r}"
+        )
     missing = [c for c in ARRAY_COLUMNS if c not in schema.names]
     if missing:
         raise ConfigError(f"{shard.path}: missing columns {missing}")
@@ -166,7 +171,7 @@ def open_shard(info: DatasetInfo, shard: ShardInfo) -> pq.ParquetFile:
 
 
 def _decode(table: pa.Table, raster_shape: Sequence[int], source: Path) -> dict[str, np.ndarray]:
-    """Arrays of one row group: raster uint8 (N,12,2,H,W), history (N,12,2), future (N,15,2)."""
+    """Arrays of one row group: raster uint8 (N,12,C,H,W), history (N,12,2), future (N,15,2)."""
     n = table.num_rows
     raster_col = _one_chunk(table.column("raster"))
     if raster_col.null_count:
@@ -253,7 +258,7 @@ def read_sample(dataset: DatasetInfo, split: str, index: int) -> dict:
 
 
 def read_sample_raster(dataset: DatasetInfo, split: str, index: int) -> np.ndarray:
-    """The (12, 2, H, W) uint8 raster of sample `index` of `split` (reads one shard's column)."""
+    """The (12, C, H, W) uint8 raster of sample `index` of `split` (reads one shard's column)."""
     offset = 0
     for shard in dataset.split_shards(split):
         if index < offset + shard.rows:

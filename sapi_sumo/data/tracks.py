@@ -8,6 +8,10 @@ Columns (see runner.TRACK_SCHEMA): time_s, vehicle_id, centre x_m/y_m, heading_r
 angle), speed_mps, accel_mps2, length_m, width_m, vclass, vtype, lane_id, lane_index,
 lane_pos_m (SUMO's, from the lane start to the front bumper), edge_id.
 
+Right of way: `read_right_of_way(run_dir, times_s)` gives, per recorded time, every traffic
+light's state string (signals.parquet) and the lanes closed then (closures.parquet; a run
+folder from before closures existed has none).
+
 Records are kept at the sample step (horizon.STEP_S): a run recorded more often (for the
 Argoverse 2 export at 0.1 s, `record_period_s = 0.1` in its scenario) is subsampled here, so
 the windows always see 0.4 s steps; `read_run(..., step_s=0.1)` gives the export its steps.
@@ -27,6 +31,7 @@ import pyarrow.parquet as pq
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.horizon import STEP_S
+from sapi_sumo.sumo.closures import closed_at
 
 STRING_COLUMNS = ("vehicle_id", "vclass", "vtype", "lane_id", "edge_id")
 
@@ -96,6 +101,29 @@ def read_run(run_dir: str | Path, step_s: float = STEP_S) -> RecordedRun:
     return RecordedRun(folder, columns, {k: np.asarray(v) for k, v in taint.items()}, meta)
 
 
+def read_right_of_way(
+    run_dir: str | Path, times_s: np.ndarray
+) -> tuple[list[dict[str, str]], list[frozenset[str]]]:
+    """Per time of `times_s`: ({tls id: SUMO state string}, closed lane ids).
+
+    A time with no signal record gets {} (the LRA then ignores signals there).
+    """
+    folder = Path(run_dir)
+    times = np.asarray(times_s, dtype=np.float64)
+    keys = np.round(times / STEP_S).astype(np.int64)
+    states: dict[int, dict[str, str]] = {}
+    if (folder / "signals.parquet").is_file():
+        sig = _read_table(folder / "signals.parquet").to_pydict()
+        for t, tls, state in zip(sig["time_s"], sig["tls_id"], sig["state"], strict=True):
+            step = t / STEP_S
+            if abs(step - round(step)) < 1e-6:  # records at the sample step only
+                states.setdefault(int(round(step)), {})[tls] = state
+    closures: dict[str, list] = {"lane_id": [], "begin_s": [], "end_s": []}
+    if (folder / "closures.parquet").is_file():
+        closures = _read_table(folder / "closures.parquet").to_pydict()
+    return [states.get(int(k), {}) for k in keys], closed_at(closures, times)
+
+
 def vehicles_at(
     run_dir: str | Path, time_s: float | None = None, columns: tuple[str, ...] | None = None
 ) -> tuple[float, dict[str, np.ndarray]]:
@@ -144,6 +172,7 @@ def vehicles_at_times(
 __all__ = [
     "RecordedRun",
     "at_sample_step",
+    "read_right_of_way",
     "read_run",
     "read_run_meta",
     "record_period_s",

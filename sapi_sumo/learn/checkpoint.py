@@ -141,7 +141,9 @@ def load_checkpoint(
     Args:
         path: a file written by `save_checkpoint`.
         expected_model: registry name the checkpoint must hold, or None.
-        expected_raster_shape: (H, W) or (12, 2, H, W) the model must be built for, or None.
+        expected_raster_shape: (H, W) or (12, C, H, W) the model must be built for, or None;
+            with four values the raster channel count C is checked too (checkpoints from
+            before `in_channels` existed hold 2).
 
     Raises:
         ConfigError: missing file, not a checkpoint, or a model/raster mismatch; the one-line
@@ -170,6 +172,13 @@ def load_checkpoint(
                 f"{source}: checkpoint model {name!r} was built for rasters "
                 f"{have[0] if have else '?'}x{have[1] if have else '?'} (HxW), "
                 f"expected {want[0]}x{want[1]}"
+            )
+        channels = int(model_config.get("in_channels", 2))
+        if len(expected_raster_shape) == 4 and int(expected_raster_shape[1]) != channels:
+            raise ConfigError(
+                f"{source}: checkpoint model {name!r} was built for {channels} raster channels, "
+                f"the dataset has {int(expected_raster_shape[1])} (train a model on a dataset "
+                "with this lra option)"
             )
     return state
 

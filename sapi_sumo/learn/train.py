@@ -107,7 +107,12 @@ def train(
         torch.set_num_threads(config.num_threads)
     try:
         seed_everything(config.seed)
-        model = create_model(model_name, raster_hw=dataset.raster_hw, **dict(model_kwargs or {}))
+        model = create_model(
+            model_name,
+            raster_hw=dataset.raster_hw,
+            in_channels=dataset.raster_channels,  # 2, or 3 with the signal channel
+            **dict(model_kwargs or {}),
+        )
         _check_splits(dataset, model.requires_training, ranks)
         resolved = resolved_config(model.config, config, dataset, profile_source)
         scratch = ("config.json", "metrics.csv", "curves.png")

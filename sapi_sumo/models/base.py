@@ -1,8 +1,10 @@
 """The contract every model of the zoo keeps (`TrajectoryModel`).
 
 Input (raw tensors, as the dataset yields them):
-    raster:  uint8 (B, m, 2, H, W); channel 0 = legally reachable areas (0/255),
-             channel 1 = surrounding traffic (0..255).
+    raster:  uint8 (B, m, C, H, W); channel 0 = legally reachable areas (0/255),
+             channel 1 = surrounding traffic (0..255), channel 2 (C = 3, datasets with
+             lra = "signal_channel") = the signal state on the LRA's signalised connections.
+             C is the model's `in_channels`, taken from the dataset's raster_shape.
     history: float32 (B, m, 2), metres in the target's frame at the last history step
              (history[:, -1] == 0), x to the right, y forward.
 Output: (B, n, 2) future positions in the same frame, metres. Models normalise internally.
@@ -23,7 +25,14 @@ from torch import nn
 POSITION_SCALE_M = 20.0
 
 
-RASTER_CHANNELS = ("lra", "traffic")  # order of the raster's channel axis (axis 2)
+RASTER_CHANNELS = ("lra", "traffic", "signal")  # names along the raster's channel axis (2)
+
+
+def channel_names(in_channels: int) -> tuple[str, ...]:
+    """Names of a raster's channels: ("lra", "traffic") or ("lra", "traffic", "signal")."""
+    if in_channels not in (2, 3):
+        raise ValueError(f"in_channels must be 2 or 3 (raster channels), got {in_channels!r}")
+    return RASTER_CHANNELS[:in_channels]
 
 
 class TrajectoryModel(nn.Module):
@@ -33,7 +42,8 @@ class TrajectoryModel(nn.Module):
     `create_model(**model.config)` rebuilds the same architecture and a checkpoint can be
     checked against a model name and raster size. A model fed a raster of another size than
     `raster_hw` raises ValueError, even when its layers could cope: a model is tied to the
-    raster geometry (metres per pixel, field of view) it was built and trained for.
+    raster geometry (metres per pixel, field of view) it was built and trained for, and to
+    its number of raster channels (`in_channels`; checkpoints without it hold 2).
     """
 
     requires_training: bool = True
@@ -46,8 +56,11 @@ class TrajectoryModel(nn.Module):
         raster_hw: Sequence[int] = (96, 48),
         history_steps: int = 12,
         future_steps: int = 15,
+        in_channels: int = 2,
     ) -> None:
         super().__init__()
+        self.channel_names = channel_names(int(in_channels))
+        self.in_channels = int(in_channels)
         if len(raster_hw) != 2 or any(int(v) < 1 for v in raster_hw):
             raise ValueError(f"raster_hw must be two positive ints (H, W), got {raster_hw!r}")
         if history_steps < 2:
@@ -61,17 +74,20 @@ class TrajectoryModel(nn.Module):
             "raster_hw": self.raster_hw,
             "history_steps": self.history_steps,
             "future_steps": self.future_steps,
+            "in_channels": self.in_channels,
         }
 
     def check_inputs(self, raster: torch.Tensor, history: torch.Tensor) -> None:
         """Raise ValueError naming the tensor whose shape breaks the contract."""
         m = self.history_steps
         h, w = self.raster_hw
-        expected = (m, len(RASTER_CHANNELS), h, w)
+        c = self.in_channels
+        expected = (m, c, h, w)
         if raster.dim() != 5 or tuple(raster.shape[1:]) != expected:
             raise ValueError(
-                f"{type(self).__name__}: raster must be (B, {m}, 2, {h}, {w}), "
-                f"got {tuple(raster.shape)} (model built for raster_hw={self.raster_hw})"
+                f"{type(self).__name__}: raster must be (B, {m}, {c}, {h}, {w}), "
+                f"got {tuple(raster.shape)} (model built for raster_hw={self.raster_hw} "
+                f"and {c} raster channels)"
             )
         if history.dim() != 3 or tuple(history.shape[1:]) != (m, 2):
             raise ValueError(
@@ -84,4 +100,4 @@ class TrajectoryModel(nn.Module):
             )
 
 
-__all__ = ["POSITION_SCALE_M", "RASTER_CHANNELS", "TrajectoryModel"]
+__all__ = ["POSITION_SCALE_M", "RASTER_CHANNELS", "TrajectoryModel", "channel_names"]

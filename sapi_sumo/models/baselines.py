@@ -1,7 +1,7 @@
 """The paper's baselines: ResNet34 v2 on raster + history, a vanilla LSTM on the history only,
 and constant velocity (no parameters) as a floor every learned model must beat.
 
-All follow the `TrajectoryModel` contract of `sapi.py`: raw uint8 raster (B, m, 2, H, W) and
+All follow the `TrajectoryModel` contract of `base.py`: raw uint8 raster (B, m, C, H, W) and
 history (B, m, 2) in metres in, (B, n, 2) future positions in metres out.
 """
 
@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from sapi_sumo.models.base import POSITION_SCALE_M, RASTER_CHANNELS, TrajectoryModel
+from sapi_sumo.models.base import POSITION_SCALE_M, TrajectoryModel
 
 
 class PreActBlock(nn.Module):
@@ -44,7 +44,7 @@ class PreActBlock(nn.Module):
 class ResNet34(TrajectoryModel):
     """ResNet34 v2 over the raster stack, history joined after global pooling.
 
-    The m x 2 frames are stacked as 2m input channels. Layers: a 7x7/2 stem conv and a 3x3/2
+    The m x C frames are stacked as C*m input channels (C = in_channels, 2 or 3). Layers: a 7x7/2 stem conv and a 3x3/2
     max-pool, then [3, 4, 6, 3] pre-activation basic blocks of widths 64, 128, 256, 512
     (1 + 32 = 33 convs; with the head that makes the conventional 34 weight layers), a final
     BN-ReLU and a global average pool. The 512 features are concatenated with the flattened,
@@ -58,20 +58,24 @@ class ResNet34(TrajectoryModel):
         raster_hw: Sequence[int] = (96, 48),
         history_steps: int = 12,
         future_steps: int = 15,
+        in_channels: int = 2,
         widths: Sequence[int] = (64, 128, 256, 512),
         blocks: Sequence[int] = (3, 4, 6, 3),
         head_hidden: int = 768,
     ) -> None:
         super().__init__(
-            raster_hw=raster_hw, history_steps=history_steps, future_steps=future_steps
+            raster_hw=raster_hw,
+            history_steps=history_steps,
+            future_steps=future_steps,
+            in_channels=in_channels,
         )
         if len(widths) != len(blocks) or not widths:
             raise ValueError(f"widths {widths!r} and blocks {blocks!r} must pair up")
         self.config.update(widths=tuple(widths), blocks=tuple(blocks), head_hidden=head_hidden)
         m, n = self.history_steps, self.future_steps
-        in_channels = m * len(RASTER_CHANNELS)
+        stacked = m * self.in_channels  # every raster channel of every history step
 
-        self.stem = nn.Conv2d(in_channels, widths[0], 7, stride=2, padding=3, bias=False)
+        self.stem = nn.Conv2d(stacked, widths[0], 7, stride=2, padding=3, bias=False)
         self.stem_pool = nn.MaxPool2d(3, stride=2, padding=1)
         layers: list[nn.Module] = []
         channels = widths[0]
@@ -90,7 +94,7 @@ class ResNet34(TrajectoryModel):
     def forward(self, raster: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
         self.check_inputs(raster, history)
         b, n = raster.shape[0], self.future_steps
-        x = raster.float().flatten(1, 2) / 255.0  # (B, 2m, H, W)
+        x = raster.float().flatten(1, 2) / 255.0  # (B, C*m, H, W)
         x = self.stem_pool(self.stem(x))  # (B, 64, H/4, W/4)
         x = self.blocks(x)  # (B, 512, H/32, W/32)
         x = self.pool(self.relu(self.final_bn(x))).flatten(1)  # (B, 512)
@@ -112,11 +116,15 @@ class HistoryLSTM(TrajectoryModel):
         raster_hw: Sequence[int] = (96, 48),
         history_steps: int = 12,
         future_steps: int = 15,
+        in_channels: int = 2,
         hidden: int = 1024,
         head_hidden: int = 256,
     ) -> None:
         super().__init__(
-            raster_hw=raster_hw, history_steps=history_steps, future_steps=future_steps
+            raster_hw=raster_hw,
+            history_steps=history_steps,
+            future_steps=future_steps,
+            in_channels=in_channels,
         )
         self.config.update(hidden=hidden, head_hidden=head_hidden)
         self.lstm = nn.LSTM(2, hidden, batch_first=True)
@@ -150,10 +158,14 @@ class ConstantVelocity(TrajectoryModel):
         raster_hw: Sequence[int] = (96, 48),
         history_steps: int = 12,
         future_steps: int = 15,
+        in_channels: int = 2,
         velocity_steps: int = 1,
     ) -> None:
         super().__init__(
-            raster_hw=raster_hw, history_steps=history_steps, future_steps=future_steps
+            raster_hw=raster_hw,
+            history_steps=history_steps,
+            future_steps=future_steps,
+            in_channels=in_channels,
         )
         if not 1 <= velocity_steps < self.history_steps:
             raise ValueError(

@@ -22,7 +22,7 @@ from sapi_sumo.config import ConfigError
 from sapi_sumo.models.base import TrajectoryModel
 from sapi_sumo.models.baselines import ConstantVelocity, HistoryLSTM, ResNet34
 from sapi_sumo.models.multimodal import SAPIMultiModal
-from sapi_sumo.models.sapi import SAPI
+from sapi_sumo.models.sapi import SAPI, sapi_without
 
 
 @dataclass(frozen=True)
@@ -43,19 +43,13 @@ class ModelSpec:
 
 _SPECS = (
     ModelSpec("sapi", SAPI, "SAPI", 5, takes_model_table=True),
+    # the ablations: without LRA the model sees traffic only (the signal channel, right of
+    # way as the LRA is, goes with it); without traffic it sees the LRA (and signal) only
     ModelSpec(
-        "sapi_no_lra",
-        partial(SAPI, raster_channels=("traffic",)),
-        "SAPI w/o LRA",
-        3,
-        takes_model_table=True,
+        "sapi_no_lra", sapi_without("lra", "signal"), "SAPI w/o LRA", 3, takes_model_table=True
     ),
     ModelSpec(
-        "sapi_no_traffic",
-        partial(SAPI, raster_channels=("lra",)),
-        "SAPI w/o traffic",
-        4,
-        takes_model_table=True,
+        "sapi_no_traffic", sapi_without("traffic"), "SAPI w/o traffic", 4, takes_model_table=True
     ),
     ModelSpec(
         "sapi_k6",
@@ -98,9 +92,12 @@ def create_model(
     raster_hw: Sequence[int] = (96, 48),
     history_steps: int = 12,
     future_steps: int = 15,
+    in_channels: int = 2,
     **kwargs: Any,
 ) -> TrajectoryModel:
     """Build model `name`; extra kwargs go to its constructor (e.g. widths).
+
+    in_channels: the raster's channel count, 2 or 3 (a dataset's `raster_shape[1]`).
 
     Raises ConfigError (a ValueError) listing the known names when `name` is not registered. The returned
     model's `config` starts with `name`, so `create_model(**model.config)` rebuilds it
@@ -110,6 +107,7 @@ def create_model(
         raster_hw=tuple(raster_hw),
         history_steps=history_steps,
         future_steps=future_steps,
+        in_channels=in_channels,
         **kwargs,
     )
     model.config = {"name": name, **model.config}
@@ -124,7 +122,7 @@ def count_parameters(model: nn.Module, trainable_only: bool = False) -> int:
 def model_summary(name: str, raster_hw: Sequence[int] = (96, 48), **kwargs: Any) -> str:
     """A printable table of every leaf layer: output shape (batch of 1) and parameter count."""
     model = create_model(name, raster_hw=raster_hw, **kwargs).eval()
-    m, (h, w) = model.history_steps, model.raster_hw
+    m, (h, w), c = model.history_steps, model.raster_hw, model.in_channels
     shapes: dict[str, list[str]] = {}
 
     def record(layer_name: str) -> Callable[..., None]:
@@ -139,7 +137,7 @@ def model_summary(name: str, raster_hw: Sequence[int] = (96, 48), **kwargs: Any)
     handles = [mod.register_forward_hook(record(n)) for n, mod in leaves]
     try:
         with torch.no_grad():
-            model(torch.zeros(1, m, 2, h, w, dtype=torch.uint8), torch.zeros(1, m, 2))
+            model(torch.zeros(1, m, c, h, w, dtype=torch.uint8), torch.zeros(1, m, 2))
     finally:
         for handle in handles:
             handle.remove()
@@ -162,5 +160,5 @@ def model_summary(name: str, raster_hw: Sequence[int] = (96, 48), **kwargs: Any)
     lines.insert(1, "-" * len(lines[0]))
     total = count_parameters(model)
     lines.append("-" * len(lines[0]))
-    lines.append(f"{name}  raster {h}x{w}  total parameters: {total:,}")
+    lines.append(f"{name}  raster {c}x{h}x{w}  total parameters: {total:,}")
     return "\n".join(lines)

@@ -3,8 +3,10 @@
 It keeps the contract of models/base.py (`TrajectoryModel`).
 
 Input contract (raw tensors, as the dataset yields them):
-    raster:  uint8 (B, m, 2, H, W); channel 0 = legally reachable areas (0/255),
-             channel 1 = surrounding traffic (0..255).
+    raster:  uint8 (B, m, C, H, W); channel 0 = legally reachable areas (0/255),
+             channel 1 = surrounding traffic (0..255), channel 2 (C = in_channels = 3) =
+             signal state. `raster_channels` picks the channels the scene encoder sees
+             (default: all; the ablations drop "lra" and "signal", or "traffic").
     history: float32 (B, m, 2), metres in the target's frame at the last history step
              (history[:, -1] == 0), x to the right, y forward.
 Output: (B, n, 2) future positions in the same frame, metres.
@@ -12,7 +14,7 @@ Output: (B, n, 2) future positions in the same frame, metres.
 Layer by layer (defaults, B = batch, m = 12, n = 15, H x W = 96 x 48):
 
 scene encoder
-    raster / 255, keep the chosen channels      (B, m, D, H, W)       D = 2 (1 in ablations)
+    raster / 255, keep the chosen channels      (B, m, D, H, W)       D = C (fewer in ablations)
     Conv3d(m -> 32, kernel (D, 3, 3),           (B, 32, 1, H/2, W/2)  time steps as channels,
            stride (1, 2, 2), pad 0/1)                                 raster channels as depth
     AvgPool3d((1, 2, 2))                        (B, 32, 1, H/4, W/4)
@@ -52,17 +54,29 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from sapi_sumo.models.base import POSITION_SCALE_M, RASTER_CHANNELS, TrajectoryModel
+from sapi_sumo.models.base import POSITION_SCALE_M, TrajectoryModel, channel_names
 
 
-def _channel_indices(raster_channels: Sequence[str]) -> list[int]:
+def _channel_indices(raster_channels: Sequence[str], available: Sequence[str]) -> list[int]:
     names = list(raster_channels)
-    unknown = [c for c in names if c not in RASTER_CHANNELS]
+    unknown = [c for c in names if c not in available]
     if not names or unknown or len(set(names)) != len(names):
         raise ValueError(
-            f"raster_channels must be distinct names from {RASTER_CHANNELS}, got {names!r}"
+            f"raster_channels must be distinct names from {tuple(available)}, got {names!r}"
         )
-    return [RASTER_CHANNELS.index(c) for c in names]
+    return sorted(available.index(c) for c in names)
+
+
+def sapi_without(*dropped: str):
+    """A SAPI factory whose scene encoder sees every channel of the data except `dropped`
+    (the paper's ablations; an explicit raster_channels, as a checkpoint stores, wins)."""
+
+    def factory(*, in_channels: int = 2, raster_channels=None, **kwargs) -> SAPI:
+        if raster_channels is None:
+            raster_channels = [c for c in channel_names(in_channels) if c not in dropped]
+        return SAPI(in_channels=in_channels, raster_channels=raster_channels, **kwargs)
+
+    return factory
 
 
 class SAPI(TrajectoryModel):
@@ -74,7 +88,8 @@ class SAPI(TrajectoryModel):
         raster_hw: Sequence[int] = (96, 48),
         history_steps: int = 12,
         future_steps: int = 15,
-        raster_channels: Sequence[str] = RASTER_CHANNELS,
+        in_channels: int = 2,
+        raster_channels: Sequence[str] | None = None,
         conv3d_channels: int = 32,
         conv2d_channels: int = 16,
         scene_hidden: int = 1011,
@@ -86,9 +101,14 @@ class SAPI(TrajectoryModel):
         decoder_hidden: Sequence[int] = (256, 128),
     ) -> None:
         super().__init__(
-            raster_hw=raster_hw, history_steps=history_steps, future_steps=future_steps
+            raster_hw=raster_hw,
+            history_steps=history_steps,
+            future_steps=future_steps,
+            in_channels=in_channels,
         )
-        self._channels = _channel_indices(raster_channels)
+        names = self.channel_names
+        raster_channels = names if raster_channels is None else tuple(raster_channels)
+        self._channels = _channel_indices(raster_channels, names)
         if len(decoder_hidden) != 2:
             raise ValueError(f"decoder_hidden must hold two widths, got {decoder_hidden!r}")
         h, w = self.raster_hw
@@ -186,9 +206,12 @@ class SAPI(TrajectoryModel):
         b, m = raster.shape[0], self.history_steps
 
         # scene encoder
-        if len(self._channels) < raster.shape[2]:  # ablations: a slice, no gather copy
-            c = self._channels[0]
-            raster = raster[:, :, c : c + 1]
+        channels = self._channels
+        if len(channels) < raster.shape[2]:  # ablations: a slice where contiguous
+            if channels == list(range(channels[0], channels[-1] + 1)):
+                raster = raster[:, :, channels[0] : channels[-1] + 1]
+            else:
+                raster = raster[:, :, channels]
         x = self._scene_maps(raster)  # (B, C2, H/4, W/4): Conv3d, AvgPool3d, squeeze, Conv2d
         x = self.relu(self.scene_fc1(x.flatten(1)))  # (B, scene_hidden)
         t1 = self.scene_fc2(x).view(b, m, 3)  # (B, m, 3)

@@ -15,12 +15,29 @@ position `lane_pos_m` (SUMO's position along the lane, metres, 0..lane length):
   lane. The neighbour is drawn from the same longitudinal position (mapped proportionally
   between lane lengths), with the same `behind_m` piece;
 - c4: lanes within `d_m` forward of c3, as c2.
+
+Right of way (the `lra` dataset option, see README "Right of way in the LRA"):
+- `blocked`: (from lane, next lane) steps the search may not take. With signals these are
+  the connections whose traffic-light link is red for the vehicle at that step
+  (`blocked_links`): the LRA ends at the stop line, which in SUMO is the end of the
+  approach lane. Link states (SUMO's letters): `r` red, `y` amber and `u` red+amber block;
+  `G` priority green, `g` green that must yield (a permissive left), `s` green right arrow
+  (stop, then go) and `o`/`O` (signal off: the junction's own priority rules) do not.
+  Amber blocks because it orders a stop where one is still possible; a vehicle too close
+  to stop shows it in its speed and distance, which the model sees. Each step's search
+  uses only that step's states: when the light turns green, the next step's LRA continues
+  through the junction. Nothing is carried over between steps.
+- `closed`: lanes closed at that step (road closures); a closed lane is in no part of the
+  LRA, not even c1, and nothing is reached through it (a vehicle on a closed lane keeps
+  only its neighbours, c3/c4). `closed_lanes` adds the internal lanes that lead only into
+  closed lanes, so a closed exit also closes the turn into it.
 """
 
 from __future__ import annotations
 
 import math
 from bisect import bisect_left, bisect_right
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from functools import cache
 
@@ -30,6 +47,10 @@ from sapi_sumo.sumo.netreader import Lane, LaneGraph
 
 BEHIND_M = 5.0  # c1/c3 start this far behind the position when no vehicle length is given
 Segment = tuple[str, float, float]  # (lane_id, s_start_m, s_end_m) in SUMO lane positions
+Step = tuple[str, str]  # (from lane, next lane: a connection's via lane, else its target)
+BLOCKING_STATES = frozenset("ryu")  # SUMO link states that stop the LRA at the stop line
+NO_STEPS: frozenset[Step] = frozenset()
+NO_LANES: frozenset[str] = frozenset()
 
 
 def reachable_segments(
@@ -39,9 +60,13 @@ def reachable_segments(
     vclass: str,
     d_m: float = 100.0,
     behind_m: float = BEHIND_M,
+    *,
+    blocked: frozenset[Step] = NO_STEPS,
+    closed: frozenset[str] = NO_LANES,
 ) -> list[Segment]:
     """Legally reachable lane segments (c1..c4, see module doc), merged per lane.
 
+    blocked: steps (from lane, next lane) not taken (red links); closed: lanes left out.
     Returns (lane_id, s_start_m, s_end_m) tuples, s in SUMO lane positions (metres), the
     current lane first. Raises ValueError for a lane id that is not in the network.
     """
@@ -51,28 +76,30 @@ def reachable_segments(
     pos_m = min(max(float(lane_pos_m), 0.0), lane.length_m)
     intervals: dict[str, list[tuple[float, float]]] = {}
     best_remaining: dict[str, float] = {}
-    _add_run(graph, lane, pos_m, vclass, d_m, behind_m, intervals, best_remaining)
+    search = (graph, vclass, d_m, behind_m, blocked, closed, intervals, best_remaining)
+    if lane_id not in closed:
+        _add_run(lane, pos_m, *search)
     if not lane.is_internal:
         for to_left, nb_id in ((True, lane.left_id), (False, lane.right_id)):
             if nb_id is None or not lane.may_change(vclass, to_left):
                 continue
             neighbour = graph.lanes[nb_id]
-            if not neighbour.allows(vclass):
+            if not neighbour.allows(vclass) or nb_id in closed:
                 continue
             ratio = neighbour.length_m / lane.length_m if lane.length_m > 0 else 0.0
-            _add_run(
-                graph, neighbour, pos_m * ratio, vclass, d_m, behind_m, intervals, best_remaining
-            )
+            _add_run(neighbour, pos_m * ratio, *search)
     return [(lid, s0, s1) for lid, spans in intervals.items() for s0, s1 in _merge(spans)]
 
 
 def _add_run(
-    graph: LaneGraph,
     lane: Lane,
     pos_m: float,
+    graph: LaneGraph,
     vclass: str,
     d_m: float,
     behind_m: float,
+    blocked: frozenset[Step],
+    closed: frozenset[str],
     intervals: dict[str, list[tuple[float, float]]],
     best_remaining: dict[str, float],
 ) -> None:
@@ -88,9 +115,58 @@ def _add_run(
             succ = graph.lanes[succ_id]
             if not succ.allows(vclass) or best_remaining.get(succ_id, 0.0) >= remaining_m:
                 continue
+            if succ_id in closed or (current.lane_id, succ_id) in blocked:
+                continue
             best_remaining[succ_id] = remaining_m
             intervals.setdefault(succ_id, []).append((0.0, min(succ.length_m, remaining_m)))
             stack.append((succ, remaining_m - succ.length_m))
+
+
+@cache
+def signal_steps(graph: LaneGraph) -> dict[Step, tuple[str, int]]:
+    """Every step into a traffic-light-controlled connection -> (tls id, link index)."""
+    out: dict[Step, tuple[str, int]] = {}
+    for c in graph.connections:
+        if c.tls_id is not None and c.link_index is not None:
+            out[(c.from_lane, c.via_lane or c.to_lane)] = (c.tls_id, c.link_index)
+    return out
+
+
+def link_state(states: Mapping[str, str], link: tuple[str, int]) -> str:
+    """SUMO's state letter of one link (tls id, index); "O" (off) when it is not known."""
+    state = states.get(link[0], "")
+    return state[link[1]] if link[1] < len(state) else "O"
+
+
+def blocked_links(graph: LaneGraph, states: Mapping[str, str]) -> frozenset[Step]:
+    """The steps whose link is red (r, y, u) under `states` (tls id -> state string)."""
+    if not states:
+        return NO_STEPS
+    return frozenset(
+        step
+        for step, link in signal_steps(graph).items()
+        if link_state(states, link) in BLOCKING_STATES
+    )
+
+
+def closed_lanes(graph: LaneGraph, lane_ids: Iterable[str]) -> frozenset[str]:
+    """`lane_ids` plus every internal lane whose successors are all closed (fixpoint)."""
+    closed = set(lane_ids)
+    if not closed:
+        return NO_LANES
+    changed = True
+    while changed:
+        changed = False
+        for lane in graph.lanes.values():
+            if (
+                lane.is_internal
+                and lane.lane_id not in closed
+                and lane.successors
+                and all(s in closed for s in lane.successors)
+            ):
+                closed.add(lane.lane_id)
+                changed = True
+    return frozenset(closed)
 
 
 def _merge(spans: list[tuple[float, float]]) -> list[tuple[float, float]]:

@@ -19,29 +19,43 @@ Channels (uint8):
   Boxes partly outside the image are clipped; vehicles whose box cannot reach the image are
   culled by a distance test before drawing.
 
+- 2, signal (only with `lra = "signal_channel"`): on the junction-internal lanes of every
+  signalised connection that the static LRA of channel 0 crosses, the state of its light at
+  that step: 255 `G` (priority green), 192 `g` (green, must yield), 160 `s` (right arrow:
+  stop, then go), 128 `y` (amber), 96 `u` (red+amber), 64 `r` (red); 0 elsewhere and where
+  the signal is off (`o`/`O`). Drawn over the same lane pieces as channel 0 (so channel 2
+  is nonzero only where channel 0 is), the more permissive state winning where they overlap.
+
+LRA modes (`RasterConfig.lra`): "static" is the paper's map-only LRA; "signal" cuts channel 0
+at red links (`lanegraph.blocked_links`); "signal_channel" keeps channel 0 static and adds
+channel 2. Road closures (lanes passed to `render` as closed) leave channel 0 in every mode.
+
 Caching: full-lane strip polygons are built once per network; the LRA of a
 (lane, lane position quantised to `lra_pos_step_m`, vClass) is cached as one world-vertex
-array, mapped to pixels with one affine multiply per frame. The uncached path
-(`cache_lra=False`) computes the same polygons afresh and gives identical pixels. There is no
-prerendered map layer: every frame is drawn directly.
+array, mapped to pixels with one affine multiply per frame. With signals or closures the
+cache key adds the state letters of the signalised links whose approach lane is in that
+static LRA and the closed lanes among its lanes: nothing else can change the result, since
+blocking a link or closing a lane only removes lanes from the static LRA. The uncached path
+(`cache_lra=False`) computes the same polygons afresh and gives identical pixels. There is
+no prerendered map layer: every frame is drawn directly.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from sapi_sumo.scene.frames import world_to_pixel_affine
-from sapi_sumo.scene.lanegraph import BEHIND_M, reachable_segments, segment_polygon
+from sapi_sumo.scene.lanegraph import BEHIND_M, NO_LANES, segment_polygon
+from sapi_sumo.scene.lra import LRA_MODES, LraCache, LraPolygons
 from sapi_sumo.sumo.netreader import LaneGraph
 
 _SHIFT = 4  # cv2 fixed-point bits: vertices at 1/16 pixel
 _SCALE = float(1 << _SHIFT)
 LRA_VALUE = 255
-# LRA of one target in world metres: vertices (M, 2), each polygon's (start, end) rows
-LraPolygons = tuple[np.ndarray, tuple[tuple[int, int], ...]]
 
 
 @dataclass(frozen=True)
@@ -64,8 +78,16 @@ class RasterConfig:
     size_mode: str = "area"
     behind_m: float | None = None
     lra_pos_step_m: float = 0.5
+    lra: str = "static"
+
+    @property
+    def channels(self) -> int:
+        """Raster channels: LRA and traffic, plus the signal channel with "signal_channel"."""
+        return 3 if self.lra == "signal_channel" else 2
 
     def __post_init__(self) -> None:
+        if self.lra not in LRA_MODES:
+            raise ValueError(f"lra must be one of {LRA_MODES}, got {self.lra!r}")
         if self.height_px <= 0 or self.width_px <= 0:
             raise ValueError(f"raster size must be positive, got {self.height_px}x{self.width_px}")
         if self.metres_per_px <= 0 or self.d_m <= 0 or self.lra_pos_step_m <= 0:
@@ -111,7 +133,8 @@ def _to_fixed(points_px: np.ndarray) -> np.ndarray:
 
 
 class Rasteriser:
-    """Renders (K, 2, H, W) uint8 frames for K targets among the vehicles of one step."""
+    """Renders (K, C, H, W) uint8 frames for K targets among the vehicles of one step
+    (C = `config.channels`)."""
 
     def __init__(
         self,
@@ -132,51 +155,34 @@ class Rasteriser:
             lane_id: segment_polygon(lane, 0.0, lane.length_m, self.inset_m)
             for lane_id, lane in graph.lanes.items()
         }
-        self._lra_cache: dict[tuple[str, int, str, int], LraPolygons] = {}
+        self.lra = LraCache(
+            graph,
+            self.lane_strips,
+            mode=self.config.lra,
+            d_m=self.config.d_m,
+            pos_step_m=self.config.lra_pos_step_m,
+            behind_m=self.config.behind_m,
+            inset_m=self.inset_m,
+            cache=cache_lra,
+            max_entries=max_cache_entries,
+        )
 
     def lra_polygons(
-        self, lane_id: str, lane_pos_m: float, vclass: str, length_m: float = BEHIND_M
+        self,
+        lane_id: str,
+        lane_pos_m: float,
+        vclass: str,
+        length_m: float = BEHIND_M,
+        signal_states: Mapping[str, str] | None = None,
+        closed: frozenset[str] = NO_LANES,
     ) -> LraPolygons:
-        """LRA strips in world metres: all vertices (M, 2) and each polygon's (start, end) rows.
+        """Channel 0's strips in world metres: all vertices (M, 2) and each polygon's rows.
 
         length_m: the target's length; c1 starts that far behind its front bumper (unless the
-        config fixes `behind_m`).
+        config fixes `behind_m`). signal_states: tls id -> SUMO state string at this step;
+        closed: closed lanes (`self.lra.closed(ids)`). See `LraCache.polygons`.
         """
-        step = self.config.lra_pos_step_m
-        pos_q = int(round(float(lane_pos_m) / step))
-        behind = self.config.behind_m if self.config.behind_m is not None else float(length_m)
-        behind_q = int(round(behind / step))
-        key = (lane_id, pos_q, vclass, behind_q)
-        if self.cache_lra:
-            hit = self._lra_cache.get(key)
-            if hit is not None:
-                return hit
-        result = self._compute_lra(lane_id, pos_q * step, vclass, behind_q * step)
-        if self.cache_lra:
-            if len(self._lra_cache) >= self.max_cache_entries:
-                self._lra_cache.clear()
-            self._lra_cache[key] = result
-        return result
-
-    def _compute_lra(
-        self, lane_id: str, lane_pos_m: float, vclass: str, behind_m: float
-    ) -> LraPolygons:
-        cfg = self.config
-        polygons = []
-        for seg_lane, s0, s1 in reachable_segments(
-            self.graph, lane_id, lane_pos_m, vclass, cfg.d_m, behind_m
-        ):
-            lane = self.graph.lanes[seg_lane]
-            if s0 <= 0.0 and s1 >= lane.length_m:
-                poly = self.lane_strips[seg_lane]
-            else:
-                poly = segment_polygon(lane, s0, s1, self.inset_m)
-            if len(poly) >= 3:
-                polygons.append(poly)
-        if not polygons:
-            return np.zeros((0, 2)), ()
-        ends = np.cumsum([len(p) for p in polygons]).tolist()
-        return np.vstack(polygons), tuple(zip([0] + ends[:-1], ends, strict=True))
+        return self.lra.polygons(lane_id, lane_pos_m, vclass, length_m, signal_states, closed)[0]
 
     def render(
         self,
@@ -190,44 +196,56 @@ class Rasteriser:
         lane_ids: list[str],
         lane_pos_m: np.ndarray,
         vclass: list[str],
+        signal_states: Mapping[str, str] | None = None,
+        closed_lane_ids: Iterable[str] = (),
     ) -> np.ndarray:
-        """Frames (K, 2, H, W) uint8 for targets `target_idx` (K,) among N vehicles of one step.
+        """Frames (K, C, H, W) uint8 for targets `target_idx` (K,) among N vehicles of one step.
 
         Per-vehicle inputs are (N,): centre x/y (world m), math heading (rad), speed (m/s),
         length/width (m), SUMO lane id, lane position (m, the LRA's d is measured from it)
         and vClass. Each frame is in its target's ego frame at this step (module doc).
+        signal_states: tls id -> SUMO state string at this step (lra "signal" and
+        "signal_channel"; None = no signal information); closed_lane_ids: lanes closed now.
         """
         cfg = self.config
         targets = np.asarray(target_idx, dtype=np.int64).reshape(-1)
         x = np.asarray(x_m, dtype=np.float64)
         y = np.asarray(y_m, dtype=np.float64)
         heading = np.asarray(heading_rad, dtype=np.float64)
-        out = np.zeros((len(targets), 2, cfg.height_px, cfg.width_px), dtype=np.uint8)
+        out = np.zeros((len(targets), cfg.channels, cfg.height_px, cfg.width_px), dtype=np.uint8)
         if len(targets) == 0:
             return out
         affine = world_to_pixel_affine(np.stack([x, y], axis=1)[targets], heading[targets], cfg)
-        self._draw_lra(out, affine, targets, lane_ids, lane_pos_m, vclass, length_m)
+        closed = self.lra.closed(closed_lane_ids)
+        both = [
+            self.lra.polygons(
+                lane_ids[t], lane_pos_m[t], vclass[t], length_m[t], signal_states, closed
+            )
+            for t in targets.tolist()
+        ]
+        self._draw(out[:, 0], affine, [(v, b, None) for (v, b), _ in both])
+        if cfg.channels == 3:
+            self._draw(out[:, 2], affine, [signal for _, signal in both])
         self._draw_traffic(out, affine, targets, x, y, heading, speed_mps, length_m, width_m)
         return out
 
-    def _draw_lra(self, out, affine, targets, lane_ids, lane_pos_m, vclass, length_m) -> None:
-        """Channel 0 of every frame; all targets' vertices mapped to pixels in one pass."""
-        lra = [
-            self.lra_polygons(lane_ids[t], lane_pos_m[t], vclass[t], length_m[t])
-            for t in targets.tolist()
-        ]
-        counts = [len(verts) for verts, _ in lra]
+    def _draw(self, images: np.ndarray, affine: np.ndarray, polygons: list) -> None:
+        """Fill every target's polygons (verts, bounds, values or None = LRA_VALUE) into
+        `images` (K, H, W); all targets' vertices are mapped to pixels in one pass."""
+        counts = [len(verts) for verts, _, _ in polygons]
         if not sum(counts):
             return
-        rep = np.repeat(np.arange(len(lra)), counts)
-        fixed = _to_fixed(_apply(affine[rep], np.concatenate([verts for verts, _ in lra])))
+        rep = np.repeat(np.arange(len(polygons)), counts)
+        fixed = _to_fixed(_apply(affine[rep], np.concatenate([v for v, _, _ in polygons])))
         base = 0
-        for k, ((_, bounds), count) in enumerate(zip(lra, counts, strict=True)):
-            image = out[k, 0]
-            for start, end in bounds:
-                cv2.fillPoly(
-                    image, [fixed[base + start : base + end]], LRA_VALUE, self._line, _SHIFT
-                )
+        for k, ((_, bounds, values), count) in enumerate(zip(polygons, counts, strict=True)):
+            image = images[k]
+            for i, (start, end) in enumerate(bounds):
+                if end > start:
+                    value = LRA_VALUE if values is None else values[i]
+                    cv2.fillPoly(
+                        image, [fixed[base + start : base + end]], value, self._line, _SHIFT
+                    )
             base += count
 
     def _draw_traffic(self, out, affine, targets, x, y, heading, speed_mps, length_m, width_m):

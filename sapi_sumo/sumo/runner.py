@@ -8,6 +8,8 @@ A run writes a folder atomically (a temporary sibling renamed when complete):
                    speed, acceleration, length, width, vClass, type, lane, lane position, edge
   signals.parquet  one row per (recorded step, traffic light): its red/yellow/green state
   events.parquet   one row per teleport or collision (checked every simulation step)
+  closures.parquet one row per lane the scenario closes, with its time window (closures.py)
+  signal_programme.add.xml  the scenario's `[signal]` programme, when it has one (signals.py)
   routes.rou.xml   the demand the run used
   run.json         the resolved scenario, density, seed, SUMO options and counts
 The run's config and seed are also in the Parquet files' key-value metadata.
@@ -32,12 +34,18 @@ from sapi_sumo.io import FolderKind, temp_path
 from sapi_sumo.parallel import run_tasks
 from sapi_sumo.sumo.binaries import binary, sumo_version
 from sapi_sumo.sumo.build import resolve_network
+from sapi_sumo.sumo.closures import CLOSURE_SCHEMA, ClosureSchedule, closures_table
 from sapi_sumo.sumo.convert import sumo_pose_to_centre
 from sapi_sumo.sumo.demand import generic_flows, shipped_flows, write_routes
+from sapi_sumo.sumo.netreader import read_lane_graph
 from sapi_sumo.sumo.scenario import Scenario
+from sapi_sumo.sumo.signals import programme_xml
 
 # The files of a run folder, all written by `run_simulation`.
-RUN_FILES = ("tracks.parquet", "signals.parquet", "events.parquet", "routes.rou.xml", "run.json")
+RUN_FILES: tuple[str, ...] = (
+    *("tracks.parquet", "signals.parquet", "events.parquet", "routes.rou.xml", "run.json"),
+    *("closures.parquet", "signal_programme.add.xml"),  # right of way: closures, [signal]
+)
 # `simulate --out`: a folder of run folders.
 TRACKS_FOLDER = FolderKind("tracks", tuple(f"*/{name}" for name in RUN_FILES))
 
@@ -150,6 +158,17 @@ def sumo_options(spec: RunSpec, net_path: Path, routes_path: Path) -> list[str]:
     ]
 
 
+def check_scenario(scenario: Scenario, net_path: Path | None = None) -> tuple[pa.Table, str]:
+    """The scenario's closures table and signal programme XML ("" if none), checked
+    against its network: a ConfigError naming the scenario file and key otherwise."""
+    if not scenario.closures and scenario.signal is None:
+        return CLOSURE_SCHEMA.empty_table(), ""
+    graph = read_lane_graph(net_path or resolve_network(scenario.network))
+    table = closures_table(graph, scenario.closures, scenario.source)
+    programme = programme_xml(graph, scenario.signal, scenario.source) if scenario.signal else ""
+    return table, programme
+
+
 def prepare_demand(spec: RunSpec, net_path: Path, routes_path: Path) -> None:
     s = spec.scenario
     _label, factor = s.density_factor(spec.density)
@@ -172,14 +191,23 @@ def run_simulation(spec: RunSpec, *, record: bool = True, overwrite: bool = Fals
     if record and spec.out_dir.exists():
         _check_replaceable(spec.out_dir)
     net_path = resolve_network(spec.scenario.network)
+    closures, programme = check_scenario(spec.scenario, net_path)
     tmp = temp_path(spec.out_dir)
     tmp.mkdir(parents=True)
     try:
         routes = tmp / "routes.rou.xml"
         prepare_demand(spec, net_path, routes)
         options = sumo_options(spec, net_path, routes)
+        if programme:
+            (tmp / "signal_programme.add.xml").write_text(programme)
+            options += ["-a", str(tmp / "signal_programme.add.xml")]
+        schedule = None
+        if spec.scenario.closures:
+            # a vehicle inserted with no way around a closure is dropped, not a fatal error
+            options += ["--ignore-route-errors", "true"]
+            schedule = ClosureSchedule(read_lane_graph(net_path), spec.scenario.closures)
         t0 = time.perf_counter()
-        rec = _simulate(spec.scenario, options, record)
+        rec = _simulate(spec.scenario, options, record, schedule)
         wall_s = time.perf_counter() - t0
         result = RunResult(
             spec.run_id,
@@ -205,10 +233,13 @@ def run_simulation(spec: RunSpec, *, record: bool = True, overwrite: bool = Fals
             "teleports": len(rec.teleports),
             "collisions": len(rec.collisions),
         }
+        if schedule is not None:  # vehicles still routed over a closed edge after rerouting
+            meta["closures_unrouted"] = schedule.unrouted
         kv = {b"sapi_sumo.run": json.dumps(meta, sort_keys=True).encode()}
         _write(tmp / "tracks.parquet", rec.tracks_table(), kv)
         _write(tmp / "signals.parquet", rec.signals_table(), kv)
         _write(tmp / "events.parquet", rec.events_table(), kv)
+        _write(tmp / "closures.parquet", closures, kv)
         (tmp / "run.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         if spec.out_dir.exists():
             _check_replaceable(spec.out_dir)
@@ -282,7 +313,9 @@ class _Recording:
         )
 
 
-def _simulate(scenario: Scenario, options: list[str], record: bool) -> _Recording:
+def _simulate(
+    scenario: Scenario, options: list[str], record: bool, closures: ClosureSchedule | None = None
+) -> _Recording:
     import libsumo
 
     rec = _Recording()
@@ -297,9 +330,11 @@ def _simulate(scenario: Scenario, options: list[str], record: bool) -> _Recordin
         c = rec.cols
         for step in range(1, total_steps + 1):
             sim.step()
+            now = round(step * scenario.step_length_s, 6)
+            if closures is not None:  # closed from the record at begin_s on
+                closures.update(now)
             if not record:
                 continue
-            now = round(step * scenario.step_length_s, 6)
             # Checked every step: teleports and collisions taint the vehicles they touch.
             for vid in sim.getStartingTeleportIDList():
                 rec.teleports.append((now, vid))

@@ -4,6 +4,11 @@
     label, factor = scenario.density_factor("high")       # or "750" veh/h per approach
     generic = generic_scenario(Path("city.net.xml"))       # any network: fringe demand
 
+Right of way (issue 12): an optional `[signal]` table replaces the signal programme of every
+traffic light (sumo/signals.py), and `[[closure]]` tables close lanes or edges for a time
+window (sumo/closures.py); both are checked against the network before any run
+(runner.check_scenario).
+
 Validation names the file and the dotted key of every bad value (`ConfigError`).
 """
 
@@ -18,8 +23,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sapi_sumo.config import SCENARIOS_DIR, ConfigError, err, load_toml, replace
+from sapi_sumo.config import (
+    SCENARIOS_DIR,
+    ConfigError,
+    dataclass_from_table,
+    err,
+    load_toml,
+    replace,
+)
 from sapi_sumo.sumo.build import network_stem
+from sapi_sumo.sumo.closures import Closure
+from sapi_sumo.sumo.signals import SignalPlan
 
 TURN_MOVEMENTS = ("left", "straight", "right")
 """Movements a scenario's turn shares may name (sample labels add u_turn and none: see
@@ -76,6 +90,9 @@ class Scenario:
     # Networks that are not shipped have no named approaches: each fringe edge leading in
     # gets this demand (veh/h at factor 1.0) instead, see sumo/demand.py.
     source_vehicles_per_hour: float = 0.0
+    # Right of way: a signal programme for every traffic light, and road closures.
+    signal: SignalPlan | None = None
+    closures: tuple[Closure, ...] = ()
 
     @property
     def record_every_steps(self) -> int:
@@ -127,6 +144,9 @@ _SCENARIO_KEYS = {
     "vehicle",
     "densities",
     "description",
+    # right of way (sumo/signals.py, sumo/closures.py)
+    "signal",
+    "closure",
 }
 
 
@@ -261,8 +281,26 @@ def parse_scenario(data: Mapping[str, Any], name: str, source: str) -> Scenario:
         vehicles=tuple(vehicles),
         densities={k: float(v) for k, v in densities.items()},
         source=str(source),
+        **_right_of_way(data, source),
     )
     return scenario
+
+
+def _right_of_way(data: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """The `[signal]` table and the `[[closure]]` tables (not yet checked against the net)."""
+    out: dict[str, Any] = {}
+    if "signal" in data:
+        if not isinstance(data["signal"], Mapping):
+            raise err(source, "signal", "must be a table")
+        out["signal"] = dataclass_from_table(SignalPlan, data["signal"], source, "signal")
+    closures = data.get("closure", [])
+    if not isinstance(closures, list) or not all(isinstance(c, Mapping) for c in closures):
+        raise err(source, "closure", "must be [[closure]] tables")
+    out["closures"] = tuple(
+        dataclass_from_table(Closure, table, source, f"closure[{i}]")
+        for i, table in enumerate(closures)
+    )
+    return out
 
 
 def scenario_names() -> list[str]:
