@@ -29,6 +29,7 @@ COMMANDS = {
     "dataset": "dataset",
     "dataset-stats": "dataset_stats",
     "render-frame": "render_frame",
+    "whatif": "whatif",
     "verify": "verify",
     "train": "train",
     "train-all": "train_all",

@@ -80,7 +80,7 @@ def bench_raster(work: Path) -> dict[str, str]:
     import cv2
     import numpy as np
 
-    from sapi_sumo.data.tracks import read_run
+    from sapi_sumo.data.tracks import read_right_of_way, read_run
     from sapi_sumo.scene.raster import RasterConfig, Rasteriser
     from sapi_sumo.sumo.build import build_network
     from sapi_sumo.sumo.netreader import read_lane_graph
@@ -89,31 +89,39 @@ def bench_raster(work: Path) -> dict[str, str]:
     run_simulation(RunSpec(s, "high", 0, work / "run"))
     arrays = read_run(work / "run").columns
     cv2.setNumThreads(1)
-    rasteriser = Rasteriser(read_lane_graph(build_network("four_leg_signalised")), RasterConfig())
+    graph = read_lane_graph(build_network("four_leg_signalised"))
+    states, _ = read_right_of_way(work / "run", np.unique(arrays["time_s"]))
     time_s = arrays["time_s"]
     steps = np.split(np.arange(len(time_s)), np.flatnonzero(np.diff(time_s)) + 1)
-    frames = 0
-    t0 = time.process_time()
-    for rows in steps:
-        out = rasteriser.render(
-            np.arange(len(rows)),
-            arrays["x_m"][rows],
-            arrays["y_m"][rows],
-            arrays["heading_rad"][rows],
-            arrays["speed_mps"][rows],
-            arrays["length_m"][rows],
-            arrays["width_m"][rows],
-            list(arrays["lane_id"][rows]),
-            arrays["lane_pos_m"][rows],
-            list(arrays["vclass"][rows]),
-        )
-        frames += len(out)
-    cpu_s = time.process_time() - t0
-    return {
-        "frames (every vehicle, every step)": f"{frames}",
-        "vehicles per step": f"{frames / len(steps):.0f}",
-        "frames/s per core, 96x48 (goal >= 5,000)": f"{frames / cpu_s:,.0f}",
-    }
+    out: dict[str, str] = {}
+    for lra in ("static", "signal", "signal_channel"):  # right of way: issue 12
+        rasteriser = Rasteriser(graph, RasterConfig(lra=lra))
+        frames = 0
+        t0 = time.process_time()
+        for rows, state in zip(steps, states, strict=True):
+            frames += len(
+                rasteriser.render(
+                    np.arange(len(rows)),
+                    arrays["x_m"][rows],
+                    arrays["y_m"][rows],
+                    arrays["heading_rad"][rows],
+                    arrays["speed_mps"][rows],
+                    arrays["length_m"][rows],
+                    arrays["width_m"][rows],
+                    list(arrays["lane_id"][rows]),
+                    arrays["lane_pos_m"][rows],
+                    list(arrays["vclass"][rows]),
+                    signal_states=state if lra != "static" else None,
+                )
+            )
+        cpu_s = time.process_time() - t0
+        if lra == "static":
+            out["frames (every vehicle, every step)"] = f"{frames}"
+            out["vehicles per step"] = f"{frames / len(steps):.0f}"
+            out["frames/s per core, 96x48 (goal >= 5,000)"] = f"{frames / cpu_s:,.0f}"
+        else:
+            out[f"frames/s per core, lra = {lra}"] = f"{frames / cpu_s:,.0f}"
+    return out
 
 
 @bench("dataset")
