@@ -79,7 +79,9 @@ def test_signal_programme_is_the_one_in_force(kind, tmp_path):
     first = sorted(phases)[0]
     starts = [
         t
-        for t, s, prev in zip(signals["time_s"][1:], signals["state"][1:], signals["state"])
+        for t, s, prev in zip(
+            signals["time_s"][1:], signals["state"][1:], signals["state"][:-1], strict=True
+        )
         if s == first and prev != first
     ]
     cycles = np.diff(starts)

@@ -116,14 +116,14 @@ def edited_stacks(info: DatasetInfo, sample: dict[str, Any], edit: Edit) -> Edit
         if vid not in ids:
             raise ConfigError(f"{run_dir}: vehicle {vid} not recorded at {time_s:.1f} s")
         target = int(np.flatnonzero(ids == vid)[0])
-        args = [cols[k][rows] for k in ("x_m", "y_m", "heading_rad", "speed_mps")]
-        args += [cols["length_m"][rows], cols["width_m"][rows], list(cols["lane_id"][rows])]
-        args += [cols["lane_pos_m"][rows], list(cols["vclass"][rows])]
-        signals = state if info.lra != "static" else None
-        before.append(rasteriser.render(np.array([target]), *args, signals, closed_now)[0])
+        t = rows[target]
+
+        uses_signals = info.lra != "static"
+        before.append(
+            _render(rasteriser, cols, rows, target, state if uses_signals else None, closed_now)
+        )
         edited = dict(state)
         if edit.signal:
-            t = rows[target]
             links = rasteriser.lra.crossed_links(
                 str(cols["lane_id"][t]), cols["lane_pos_m"][t], str(cols["vclass"][t]),
                 cols["length_m"][t],
@@ -133,9 +133,10 @@ def edited_stacks(info: DatasetInfo, sample: dict[str, Any], edit: Edit) -> Edit
                 if index < len(letters):
                     letters[index] = SIGNAL_EDITS[edit.signal]
                 edited[tls] = "".join(letters)
-        signals = edited if info.lra != "static" else None
-        shut = closed_now | frozenset(edit.close_lanes)
-        after.append(rasteriser.render(np.array([target]), *args, signals, shut)[0])
+        shut = closed_now | set(edit.close_lanes)
+        after.append(
+            _render(rasteriser, cols, rows, target, edited if uses_signals else None, shut)
+        )
     stacks = EditedStacks(np.stack(before), np.stack(after), network)
     if not np.array_equal(stacks.before, sample["raster"]):
         raise ConfigError(
@@ -143,6 +144,23 @@ def edited_stacks(info: DatasetInfo, sample: dict[str, Any], edit: Edit) -> Edit
             "raster (dataset built by another version of the rasteriser); rebuild the dataset"
         )
     return stacks
+
+
+def _render(
+    rasteriser: Rasteriser,
+    cols: dict[str, np.ndarray],
+    rows: np.ndarray,
+    target: int,
+    signals: dict[str, str] | None,
+    shut: frozenset[str],
+) -> np.ndarray:
+    """The target's frame (C, H, W) among the vehicles `rows` of one recorded step."""
+    return rasteriser.render(
+        np.array([target]), cols["x_m"][rows], cols["y_m"][rows], cols["heading_rad"][rows],
+        cols["speed_mps"][rows], cols["length_m"][rows], cols["width_m"][rows],
+        list(cols["lane_id"][rows]), cols["lane_pos_m"][rows], list(cols["vclass"][rows]),
+        signals, shut,
+    )[0]  # fmt: skip
 
 
 __all__ = ["SIGNAL_EDITS", "Edit", "EditedStacks", "edited_stacks", "find_sample", "raster_config"]

@@ -21,6 +21,7 @@ import torch
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.manifest import DatasetInfo, open_dataset
+from sapi_sumo.data.schema import starts_future
 from sapi_sumo.data.shards import read_split_table
 from sapi_sumo.data.stream import make_loader
 from sapi_sumo.horizon import FUTURE_STEPS
@@ -34,7 +35,7 @@ from sapi_sumo.progress import progress
 CHECKPOINT_NAME = "checkpoint_best.pt"
 
 
-BREAKDOWN_COLUMNS = (
+STORED_BREAKDOWNS = (
     "junction_kind",
     "control",
     "density",
@@ -42,6 +43,9 @@ BREAKDOWN_COLUMNS = (
     "lane_change_future",
     "stops_future",
 )
+# labels derived from the trajectories, not stored in the shards (data/schema.py)
+DERIVED_BREAKDOWNS = ("starts_future",)
+BREAKDOWN_COLUMNS = STORED_BREAKDOWNS + DERIVED_BREAKDOWNS
 
 
 META_COLUMNS = (
@@ -53,7 +57,7 @@ META_COLUMNS = (
     "origin_x_m",
     "origin_y_m",
     "origin_heading_rad",
-    *BREAKDOWN_COLUMNS,
+    *STORED_BREAKDOWNS,
 )
 
 
@@ -93,7 +97,8 @@ def predict_split(
         pred (N, 15, 2) float32 (the most probable mode), gt (N, 15, 2) float32, history
             (N, 12, 2) float32: metres in the sample frame; modes (N, K, 15, 2) float32 and
             mode_probs (N, K) float32 (K = 1, p = 1 for a single-mode model); sample_id (N,)
-            str; and every column of META_COLUMNS (N,);
+            str; every column of META_COLUMNS (N,) and the derived labels
+            DERIVED_BREAKDOWNS (N,);
         model (registry name), model_config, run_dir (str), checkpoint (str),
         samples_per_s (model time only: host-to-device copy + forward),
         samples_per_s_with_loading (wall time including reading and decoding the shards).
@@ -155,13 +160,15 @@ def predict_split(
     if seen != rows:
         raise ConfigError(f"{info.root}: split {split!r} yielded {seen} samples, expected {rows}")
     pred = modes[np.arange(rows), np.argmax(mode_probs, axis=1)]  # the most probable mode
+    meta = _meta_arrays(info, split)
+    meta["starts_future"] = starts_future(history, gt, meta["speed_mps"])
     return {
         "pred": pred,
         "modes": modes,
         "mode_probs": mode_probs,
         "gt": gt,
         "history": history,
-        **_meta_arrays(info, split),
+        **meta,
         "model": name,
         "model_config": dict(model.config),
         "run_dir": str(run_dir),
@@ -181,6 +188,7 @@ def constant_velocity_xy(history_xy_m: np.ndarray) -> np.ndarray:
 __all__ = [
     "BREAKDOWN_COLUMNS",
     "CHECKPOINT_NAME",
+    "DERIVED_BREAKDOWNS",
     "META_COLUMNS",
     "constant_velocity_xy",
     "predict_split",
