@@ -5,7 +5,7 @@ Both panels are drawn in the sample frame (the target's frame at the last histor
 is also the last raster's frame), target at the bottom-middle heading up, with a strip behind
 it for the history. Background per pixel of the last step: LRA grey, traffic red, signal
 channel (if any) as a coloured band (red/amber/green by state); in the edited panel LRA
-pixels the edit removed are cyan and pixels it added yellow. On top: history (orange dots),
+pixels the edit removed are blue and pixels it added yellow. On top: history (orange dots),
 true future (green), the prediction before (magenta) and, in the edited panel, after (cyan)
 with a white line joining the two predictions at every future step.
 """
@@ -21,7 +21,7 @@ _HEADER_PX = 64
 _BEHIND_M = 22.0
 BACKGROUND = (40, 40, 40)  # BGR
 LRA = (150, 150, 150)
-REMOVED = (230, 200, 0)
+REMOVED = (255, 110, 40)
 ADDED = (0, 230, 255)
 HISTORY = (0, 160, 255)
 FUTURE = (60, 180, 60)
