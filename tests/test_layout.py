@@ -116,9 +116,9 @@ def test_every_command_resolves_to_its_module(name):
     args = build_parser().parse_args(
         [name, *(["--data", "d"] if name in ("dataset-stats", "verify", "eval") else [])]
         + (["--tracks", "t"] if name == "render-frame" else [])
-        + (["--run", "r"] if name == "export" else [])
         + (["--data", "d", "--out", "o"] if name == "export-av2" else [])
         + (["--run", "r"] if name == "export" else [])
+        + (["--run", "r", "--data", "d", "--sample", "s"] if name == "whatif" else [])
     )
     assert args.command == name
 

@@ -11,10 +11,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", default="sapi", help="a registered model name [sapi]")
     p.add_argument("--height-px", type=int, default=96)
     p.add_argument("--width-px", type=int, default=48)
+    p.add_argument(
+        "--channels",
+        type=int,
+        choices=(2, 3),
+        default=2,
+        help="raster channels (3: lra = signal_channel) [2]",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from sapi_sumo.models.registry import model_summary
 
-    print(model_summary(args.model, raster_hw=(args.height_px, args.width_px)))
+    raster_hw = (args.height_px, args.width_px)
+    print(model_summary(args.model, raster_hw=raster_hw, in_channels=args.channels))
     return 0

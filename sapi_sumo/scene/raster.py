@@ -28,7 +28,8 @@ Channels (uint8):
 
 LRA modes (`RasterConfig.lra`): "static" is the paper's map-only LRA; "signal" cuts channel 0
 at red links (`lanegraph.blocked_links`); "signal_channel" keeps channel 0 static and adds
-channel 2. Road closures (lanes passed to `render` as closed) leave channel 0 in every mode.
+channel 2. Road closures (lanes passed to `render` as closed) are left out of channel 0 in
+every mode.
 
 Caching: full-lane strip polygons are built once per network; the LRA of a
 (lane, lane position quantised to `lra_pos_step_m`, vClass) is cached as one world-vertex
