@@ -95,8 +95,8 @@ def run(args: argparse.Namespace) -> int:
         pred_before_xy_m=pred[0],
         pred_after_xy_m=pred[1],
         title=f"{args.sample}  ({name}, lra {info.lra})",
-        subtitle=f"{edit.describe()}: {int(changed.sum())} pixels changed; predictions move "
-        f"{shift.mean():.2f} m on average, {shift[-1]:.2f} m at 6 s",
+        subtitle=f"{edit.describe()}: {int(changed.sum())} raster pixels changed\n"
+        f"the prediction moves {shift.mean():.2f} m on average, {shift[-1]:.2f} m at 6 s",
         edit_label=edit.describe(),
     )
     with claim_folder(args.out, WHATIF_FOLDER):

@@ -17,7 +17,7 @@ import numpy as np
 
 from sapi_sumo.scene.frames import to_canvas_px
 
-_HEADER_PX = 64
+_HEADER_PX = 82
 _BEHIND_M = 22.0
 BACKGROUND = (40, 40, 40)  # BGR
 LRA = (150, 150, 150)
@@ -118,7 +118,8 @@ def render_whatif(
     scale: int = 5,
 ) -> np.ndarray:
     """BGR image of a what-if: before and after stacks (12, C, H, W) uint8 (their last step
-    is drawn), trajectories (12, 2) / (15, 2) in the sample frame, metres; two header lines."""
+    is drawn), trajectories (12, 2) / (15, 2) in the sample frame, metres; a title and up to
+    two subtitle lines."""
     left = _panel(
         before[-1], None, metres_per_px, history_xy_m, future_xy_m,
         [(pred_before_xy_m, BEFORE)], "as recorded", scale,
@@ -130,16 +131,18 @@ def render_whatif(
     body = np.hstack([left, right])
     header = np.full((_HEADER_PX, body.shape[1], 3), 25, np.uint8)
     cv2.putText(header, title, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, TEXT, 1, cv2.LINE_AA)
-    cv2.putText(header, subtitle, (8, 40), cv2.FONT_HERSHEY_SIMPLEX, 0.42, TEXT, 1, cv2.LINE_AA)
+    for i, line in enumerate(subtitle.splitlines()[:2]):
+        y = 38 + 17 * i
+        cv2.putText(header, line, (8, y), cv2.FONT_HERSHEY_SIMPLEX, 0.42, TEXT, 1, cv2.LINE_AA)
     legend = (
         ("history", HISTORY), ("true future", FUTURE), ("prediction", BEFORE),
         ("after edit", AFTER), ("LRA removed", REMOVED), ("LRA added", ADDED),
     )  # fmt: skip
     x = 8
     for name, colour in legend:
-        cv2.rectangle(header, (x, 50), (x + 10, 58), colour, -1)
+        cv2.rectangle(header, (x, 68), (x + 10, 76), colour, -1)
         cv2.putText(
-            header, name, (x + 14, 58), cv2.FONT_HERSHEY_SIMPLEX, 0.36, TEXT, 1, cv2.LINE_AA
+            header, name, (x + 14, 76), cv2.FONT_HERSHEY_SIMPLEX, 0.36, TEXT, 1, cv2.LINE_AA
         )
         x += 20 + int(cv2.getTextSize(name, cv2.FONT_HERSHEY_SIMPLEX, 0.36, 1)[0][0])
     return np.vstack([header, body])
