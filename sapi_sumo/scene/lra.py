@@ -119,8 +119,8 @@ class LraCache:
         lanes as `closed()` returns them.
         """
         key = self.key(lane_id, lane_pos_m, vclass, length_m)
-        uses_signals = self.mode != "static" and signal_states is not None
-        if not uses_signals and not closed:
+        uses_signals = self.mode != "static" and bool(signal_states)
+        if not uses_signals and not closed:  # no light in force and nothing closed
             return self._static(key), NO_SIGNAL
         states = signal_states if uses_signals and signal_states is not None else {}
         if not self.cache:
