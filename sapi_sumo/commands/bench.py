@@ -73,6 +73,10 @@ def bench_simulate(work: Path) -> dict[str, str]:
     }
 
 
+# Rasteriser.render's per-vehicle arguments, in order
+_RENDER_COLUMNS = "x_m y_m heading_rad speed_mps length_m width_m lane_id lane_pos_m vclass".split()
+
+
 @bench("raster")
 def bench_raster(work: Path) -> dict[str, str]:
     """LRA + both channels for every (vehicle, step) of a recorded run of four_leg_signalised
@@ -99,21 +103,10 @@ def bench_raster(work: Path) -> dict[str, str]:
         frames = 0
         t0 = time.process_time()
         for rows, state in zip(steps, states, strict=True):
-            frames += len(
-                rasteriser.render(
-                    np.arange(len(rows)),
-                    arrays["x_m"][rows],
-                    arrays["y_m"][rows],
-                    arrays["heading_rad"][rows],
-                    arrays["speed_mps"][rows],
-                    arrays["length_m"][rows],
-                    arrays["width_m"][rows],
-                    list(arrays["lane_id"][rows]),
-                    arrays["lane_pos_m"][rows],
-                    list(arrays["vclass"][rows]),
-                    signal_states=state if lra != "static" else None,
-                )
-            )
+            each: dict = {k: arrays[k][rows] for k in _RENDER_COLUMNS}
+            each["lane_ids"], each["vclass"] = list(each.pop("lane_id")), list(each["vclass"])
+            signals = state if lra != "static" else None
+            frames += len(rasteriser.render(np.arange(len(rows)), signal_states=signals, **each))
         cpu_s = time.process_time() - t0
         if lra == "static":
             out["frames (every vehicle, every step)"] = f"{frames}"
