@@ -29,6 +29,7 @@ COMMANDS = {
     "dataset": "dataset",
     "dataset-stats": "dataset_stats",
     "render-frame": "render_frame",
+    "whatif": "whatif",
     "verify": "verify",
     "train": "train",
     "train-all": "train_all",
@@ -36,7 +37,9 @@ COMMANDS = {
     "eval": "evaluate",
     "table": "table",
     "export": "export",
+    "export-av2": "export_av2",
     "bench": "bench",
+    "gpu-check": "gpu_check",
     "clean": "clean",
 }
 # `--section.key=value` overrides of profile keys (`--per_model.resnet34.lr=0.001` too)

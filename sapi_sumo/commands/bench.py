@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import re
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -70,6 +73,10 @@ def bench_simulate(work: Path) -> dict[str, str]:
     }
 
 
+# Rasteriser.render's per-vehicle arguments, in order
+_RENDER_COLUMNS = "x_m y_m heading_rad speed_mps length_m width_m lane_id lane_pos_m vclass".split()
+
+
 @bench("raster")
 def bench_raster(work: Path) -> dict[str, str]:
     """LRA + both channels for every (vehicle, step) of a recorded run of four_leg_signalised
@@ -77,7 +84,7 @@ def bench_raster(work: Path) -> dict[str, str]:
     import cv2
     import numpy as np
 
-    from sapi_sumo.data.tracks import read_run
+    from sapi_sumo.data.tracks import read_right_of_way, read_run
     from sapi_sumo.scene.raster import RasterConfig, Rasteriser
     from sapi_sumo.sumo.build import build_network
     from sapi_sumo.sumo.netreader import read_lane_graph
@@ -86,31 +93,28 @@ def bench_raster(work: Path) -> dict[str, str]:
     run_simulation(RunSpec(s, "high", 0, work / "run"))
     arrays = read_run(work / "run").columns
     cv2.setNumThreads(1)
-    rasteriser = Rasteriser(read_lane_graph(build_network("four_leg_signalised")), RasterConfig())
+    graph = read_lane_graph(build_network("four_leg_signalised"))
+    states, _ = read_right_of_way(work / "run", np.unique(arrays["time_s"]))
     time_s = arrays["time_s"]
     steps = np.split(np.arange(len(time_s)), np.flatnonzero(np.diff(time_s)) + 1)
-    frames = 0
-    t0 = time.process_time()
-    for rows in steps:
-        out = rasteriser.render(
-            np.arange(len(rows)),
-            arrays["x_m"][rows],
-            arrays["y_m"][rows],
-            arrays["heading_rad"][rows],
-            arrays["speed_mps"][rows],
-            arrays["length_m"][rows],
-            arrays["width_m"][rows],
-            list(arrays["lane_id"][rows]),
-            arrays["lane_pos_m"][rows],
-            list(arrays["vclass"][rows]),
-        )
-        frames += len(out)
-    cpu_s = time.process_time() - t0
-    return {
-        "frames (every vehicle, every step)": f"{frames}",
-        "vehicles per step": f"{frames / len(steps):.0f}",
-        "frames/s per core, 96x48 (goal >= 5,000)": f"{frames / cpu_s:,.0f}",
-    }
+    out: dict[str, str] = {}
+    for lra in ("static", "signal", "signal_channel"):  # right of way: issue 12
+        rasteriser = Rasteriser(graph, RasterConfig(lra=lra))
+        frames = 0
+        t0 = time.process_time()
+        for rows, state in zip(steps, states, strict=True):
+            each: dict = {k: arrays[k][rows] for k in _RENDER_COLUMNS}
+            each["lane_ids"], each["vclass"] = list(each.pop("lane_id")), list(each["vclass"])
+            signals = state if lra != "static" else None
+            frames += len(rasteriser.render(np.arange(len(rows)), signal_states=signals, **each))
+        cpu_s = time.process_time() - t0
+        if lra == "static":
+            out["frames (every vehicle, every step)"] = f"{frames}"
+            out["vehicles per step"] = f"{frames / len(steps):.0f}"
+            out["frames/s per core, 96x48 (goal >= 5,000)"] = f"{frames / cpu_s:,.0f}"
+        else:
+            out[f"frames/s per core, lra = {lra}"] = f"{frames / cpu_s:,.0f}"
+    return out
 
 
 @bench("dataset")
@@ -211,7 +215,7 @@ def bench_train(work: Path) -> dict[str, str]:
 
     from sapi_sumo.data.manifest import open_dataset
     from sapi_sumo.data.stream import make_loader
-    from sapi_sumo.learn.loss import huber_loss
+    from sapi_sumo.learn.loss import model_loss
     from sapi_sumo.models.registry import count_parameters, create_model, model_names
 
     info = open_dataset(_dataset(work))
@@ -227,7 +231,7 @@ def bench_train(work: Path) -> dict[str, str]:
             for i in range(steps + 1):
                 if i == 1:
                     t0 = time.perf_counter()
-                loss = huber_loss(model(batch["raster"], batch["history"]), batch["future"])
+                loss = model_loss(model(batch["raster"], batch["history"]), batch["future"])
                 optimizer.zero_grad()
                 loss.backward()
                 optimizer.step()
@@ -243,6 +247,8 @@ def bench_train(work: Path) -> dict[str, str]:
                 model(one_r, one_h)
                 times.append(time.perf_counter() - t0)
         out[f"{name}: latency at batch 1 (ms)"] = f"{1000 * statistics.median(times[1:]):.2f}"
+    from sapi_sumo.learn.loader_ratio import measure_loader_ratio
+
     ratio = measure_loader_ratio(info.root, "sapi", batches=20, device="cpu")
     out["loader ratio, SAPI (memory / real loader, goal >= 0.9)"] = f"{ratio['ratio']:.2f}"
     return out
@@ -297,77 +303,65 @@ def bench_eval(work: Path) -> dict[str, str]:
     }
 
 
-def measure_loader_ratio(
-    data_dir: str | Path,
-    model_name: str = "sapi",
-    batches: int = 20,
-    *,
-    batch_size: int = 64,
-    workers: int = 0,
-    warmup_batches: int = 3,
-    device: str = "auto",
-) -> dict[str, float]:
-    """Seconds per training step fed by the real loader vs by the same batches in memory.
+@bench("ray")
+def bench_ray(work: Path) -> dict[str, str]:
+    """The default profile with 2 workers on the process pool, then on a local Ray instance
+    (started and shut down inside the timing); both must give the same shards."""
+    from sapi_sumo.config import load_profile
+    from sapi_sumo.data.builder import build_dataset
+    from sapi_sumo.data.config import dataset_config
+    from sapi_sumo.parallel import check_workers, run_tasks
 
-    Returns {"real_s_per_step", "memory_s_per_step", "ratio"}; ratio = memory / real, so 1.0
-    means the loader costs nothing and < 0.9 means it holds training back by over 10 %.
-    """
-    from collections.abc import Iterable, Mapping
-    from itertools import islice
+    config, wall, shards = dataset_config(load_profile("default")), {}, {}
+    for backend in ("local", "ray", "start"):
+        t0 = time.perf_counter()
+        if backend == "start":  # Ray's own cost: start, one trivial task, shut down
+            list(run_tasks(check_workers, [1], 2, backend="ray"))
+        else:
+            m = build_dataset(config, work / backend, workers=2, backend=backend, profile="default")
+            shards[backend] = [s["sha256"] for s in m["shards"]]
+        wall[backend] = time.perf_counter() - t0
+    return {
+        "process pool wall time (s)": f"{wall['local']:.1f}",
+        "Ray wall time (s)": f"{wall['ray']:.1f}",
+        "Ray start + one trivial task + shutdown (s)": f"{wall['start']:.1f}",
+        "Ray / process pool wall time (goal <= 1.15)": f"{wall['ray'] / wall['local']:.2f}",
+        "same shards, byte for byte": "yes" if shards["ray"] == shards["local"] else "NO",
+    }
 
+
+@bench("ddp")
+def bench_ddp(work: Path) -> dict[str, str]:
+    """SAPI training samples/s on the default dataset, global batch 64, 40 steps: one process
+    (torch's threads, then one thread) vs two under torchrun (gloo, one thread each)."""
+    import sapi_sumo
+
+    data, out, where = _dataset(work), {}, Path(sapi_sumo.__file__).resolve().parent.parent
+    torchrun = ["-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2"]
+    runs = {"1 process": [], "1 process, 1 thread": ["--train.num_threads=1"], "2 processes": []}
+    for label, extra in runs.items():
+        argv = [sys.executable, *(torchrun if label == "2 processes" else []), "-m", "sapi_sumo"]
+        argv += ["train", "--profile", "default", "--data", str(data), "--epochs", "1", *extra]
+        argv += ["--run-dir", str(work / label.replace(" ", "_")), "--train.workers=0"]
+        argv += ["--train.max_train_batches_per_epoch=40"]
+        done = subprocess.run(argv, cwd=where, capture_output=True, text=True, check=False)
+        found = re.search(r"([\d,]+) training samples/s", done.stdout)
+        if done.returncode or not found:
+            raise RuntimeError(f"training ({label}) failed: {done.stderr.strip()[-300:]}")
+        out[label] = float(found.group(1).replace(",", ""))
+    figures = {f"SAPI, {k} (samples/s; validation untimed)": f"{v:,.0f}" for k, v in out.items()}
+    figures["2 processes / 1 process"] = f"{out['2 processes'] / out['1 process']:.2f}"
+    return figures
+
+
+@bench("gpu")
+def bench_gpu(work: Path) -> dict[str, str]:
+    """`make gpu-check` on data/paper (or its stand-in) when CUDA is present."""
     import torch
 
-    from sapi_sumo.config import ConfigError
-    from sapi_sumo.data.manifest import open_dataset
-    from sapi_sumo.data.stream import make_loader
-    from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
-    from sapi_sumo.learn.loss import huber_loss
-    from sapi_sumo.models.registry import create_model
-    from sapi_sumo.progress import progress
+    from sapi_sumo.learn.gpu_check import gpu_check
 
-    dataset, dev = open_dataset(data_dir), resolve_device(device)
-    seed_everything(0)
-    model = create_model(model_name, raster_hw=dataset.raster_hw).to(dev).train()
-    if not model.requires_training:
-        raise ConfigError(f"{model_name}: has no parameters to train, nothing to time")
-    optimizer = torch.optim.AdamW(model.parameters(), lr=1e-4)
-
-    def step_on(batch: Mapping[str, torch.Tensor]) -> None:
-        raster, history, future = to_device(batch, dev)
-        loss = huber_loss(model(raster, history), future)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-
-    def timed(source: Iterable[Mapping[str, torch.Tensor]]) -> float:
-        iterator = iter(source)
-        for batch in islice(iterator, warmup_batches):
-            step_on(batch)
-        if dev.type == "cuda":
-            torch.cuda.synchronize()
-        started, count = time.perf_counter(), 0
-        for batch in progress(islice(iterator, batches), "timing", total=batches, leave=False):
-            step_on(batch)
-            count += 1
-        if dev.type == "cuda":
-            torch.cuda.synchronize()
-        return (time.perf_counter() - started) / max(count, 1)
-
-    loader = make_loader(dataset, "train", batch_size, shuffle=True, seed=0, workers=workers)
-    held = list(
-        islice(
-            make_loader(dataset, "train", batch_size, shuffle=True, seed=0),
-            warmup_batches + batches,
-        )
-    )
-    memory = timed(held)
-    real = timed(loader)
-    return {
-        "real_s_per_step": real,
-        "memory_s_per_step": memory,
-        "ratio": memory / real,
-        "batches": float(min(batches, len(held) - warmup_batches)),
-    }
+    return gpu_check(Path("data/paper"))[0] if torch.cuda.is_available() else {"gpu": "no CUDA"}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -9,6 +9,7 @@ from typing import Any
 
 from sapi_sumo.config import dataclass_from_table, require
 from sapi_sumo.data.schema import SPLITS, RasterShape
+from sapi_sumo.scene.lra import LRA_MODES
 
 
 @dataclass(frozen=True)
@@ -48,8 +49,12 @@ class DatasetConfig:
     still_max_m: float = 1.0  # ... "never moves": within this distance over the whole window
     balance_movements: float = 0.0  # > 0: no movement more than this times the rarest (per run)
     balance_stops: float = 0.0  # > 0: stopping and not stopping at most this ratio (per run)
+    # Right of way in the LRA (issue 12): "static" = the paper's (today's bytes), "signal" =
+    # channel 0 cut at red lights, "signal_channel" = a third channel with the signal state.
+    lra: str = "static"
 
     def __post_init__(self) -> None:
+        require(self.lra in LRA_MODES, "lra", self.lra, f"must be one of {list(LRA_MODES)}")
         for key in ("duration_s", "max_distance_to_junction_m", "metres_per_px", "d_m"):
             require(getattr(self, key) > 0, key, getattr(self, key), "must be > 0")
         require(self.warmup_s >= 0, "warmup_s", self.warmup_s, "must be >= 0")
@@ -133,7 +138,8 @@ class DatasetConfig:
 
     @property
     def raster_shape(self) -> RasterShape:
-        return RasterShape(self.height_px, self.width_px)
+        channels = 3 if self.lra == "signal_channel" else 2
+        return RasterShape(self.height_px, self.width_px, channels)
 
 
 def dataset_config(profile: Mapping[str, Any]) -> DatasetConfig:

@@ -8,8 +8,13 @@ Columns (see runner.TRACK_SCHEMA): time_s, vehicle_id, centre x_m/y_m, heading_r
 angle), speed_mps, accel_mps2, length_m, width_m, vclass, vtype, lane_id, lane_index,
 lane_pos_m (SUMO's, from the lane start to the front bumper), edge_id.
 
-Records are kept at the sample step (horizon.STEP_S): a run recorded more often (for an
-export at 0.1 s) is subsampled here, so the windows always see 0.4 s steps.
+Right of way: `read_right_of_way(run_dir, times_s)` gives, per recorded time, every traffic
+light's state string (signals.parquet) and the lanes closed then (closures.parquet; a run
+folder from before closures existed has none).
+
+Records are kept at the sample step (horizon.STEP_S): a run recorded more often (for the
+Argoverse 2 export at 0.1 s, `record_period_s = 0.1` in its scenario) is subsampled here, so
+the windows always see 0.4 s steps; `read_run(..., step_s=0.1)` gives the export its steps.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import pyarrow.parquet as pq
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.horizon import STEP_S
+from sapi_sumo.sumo.closures import closed_at
 
 STRING_COLUMNS = ("vehicle_id", "vclass", "vtype", "lane_id", "edge_id")
 
@@ -61,24 +67,29 @@ def _read_table(path: Path, **kwargs: Any) -> pa.Table:
         raise ConfigError(f"{path}: unreadable tracks ({str(exc).splitlines()[0]})") from None
 
 
-def at_sample_step(table: pa.Table, period_s: float) -> pa.Table:
-    """Rows whose time is a multiple of STEP_S, when records were taken every `period_s`."""
-    if abs(period_s - STEP_S) < 1e-9:
+def at_sample_step(table: pa.Table, period_s: float, step_s: float = STEP_S) -> pa.Table:
+    """Rows whose time is a multiple of `step_s`, when records were taken every `period_s`."""
+    if abs(period_s - step_s) < 1e-9:
         return table
-    every = STEP_S / period_s
+    every = step_s / period_s
     if abs(every - round(every)) > 1e-6:
-        raise ConfigError(f"record_period_s {period_s} does not divide the sample step {STEP_S} s")
+        raise ConfigError(f"record_period_s {period_s} does not divide the step {step_s} s")
     time_s = table["time_s"].to_numpy()
-    ratio = time_s / STEP_S
+    ratio = time_s / step_s
     return table.filter(pa.array(np.abs(ratio - np.round(ratio)) < 1e-6))
 
 
-def read_run(run_dir: str | Path) -> RecordedRun:
-    """Tracks, events and run.json of one run folder, at the sample step."""
+def record_period_s(meta: dict[str, Any]) -> float:
+    """Seconds between two records of a run (its scenario's record_period_s), from run.json."""
+    return float(meta.get("scenario", {}).get("record_period_s", STEP_S))
+
+
+def read_run(run_dir: str | Path, step_s: float = STEP_S) -> RecordedRun:
+    """Tracks, events and run.json of one run folder, every `step_s` (the sample step; the
+    AV2 export asks for 0.1 s, which needs a run recorded at least that often)."""
     folder = Path(run_dir)
     meta = read_run_meta(folder)
-    period = float(meta.get("scenario", {}).get("record_period_s", STEP_S))
-    tracks = at_sample_step(_read_table(folder / "tracks.parquet"), period)
+    tracks = at_sample_step(_read_table(folder / "tracks.parquet"), record_period_s(meta), step_s)
     events = _read_table(folder / "events.parquet").to_pydict()
     columns = {}
     for name in tracks.schema.names:
@@ -88,6 +99,29 @@ def read_run(run_dir: str | Path) -> RecordedRun:
     for t, v in zip(events["time_s"], events["vehicle_id"], strict=True):
         taint.setdefault(v, []).append(t)
     return RecordedRun(folder, columns, {k: np.asarray(v) for k, v in taint.items()}, meta)
+
+
+def read_right_of_way(
+    run_dir: str | Path, times_s: np.ndarray
+) -> tuple[list[dict[str, str]], list[frozenset[str]]]:
+    """Per time of `times_s`: ({tls id: SUMO state string}, closed lane ids).
+
+    A time with no signal record gets {} (the LRA then ignores signals there).
+    """
+    folder = Path(run_dir)
+    times = np.asarray(times_s, dtype=np.float64)
+    keys = np.round(times / STEP_S).astype(np.int64)
+    states: dict[int, dict[str, str]] = {}
+    if (folder / "signals.parquet").is_file():
+        sig = _read_table(folder / "signals.parquet").to_pydict()
+        for t, tls, state in zip(sig["time_s"], sig["tls_id"], sig["state"], strict=True):
+            step = t / STEP_S
+            if abs(step - round(step)) < 1e-6:  # records at the sample step only
+                states.setdefault(int(round(step)), {})[tls] = state
+    closures: dict[str, list] = {"lane_id": [], "begin_s": [], "end_s": []}
+    if (folder / "closures.parquet").is_file():
+        closures = _read_table(folder / "closures.parquet").to_pydict()
+    return [states.get(int(k), {}) for k in keys], closed_at(closures, times)
 
 
 def vehicles_at(
@@ -111,4 +145,37 @@ def vehicles_at(
     return float(t), out
 
 
-__all__ = ["RecordedRun", "at_sample_step", "read_run", "read_run_meta", "vehicles_at"]
+def vehicles_at_times(
+    run_dir: str | Path, times_s: list[float], columns: tuple[str, ...]
+) -> list[dict[str, np.ndarray] | None]:
+    """Every vehicle at each of `times_s` (within 0.05 s of a record), reading the file once.
+
+    Returns one column -> (N,) array dict per wanted time (None where nothing was recorded
+    then); `columns` must include time_s.
+    """
+    path = Path(run_dir) / "tracks.parquet"
+    lo, hi = min(times_s) - 0.05, max(times_s) + 0.05
+    table = _read_table(
+        path, columns=list(columns), filters=[("time_s", ">=", lo), ("time_s", "<=", hi)]
+    )
+    arrays = {}
+    for name in table.schema.names:
+        values = table[name].to_numpy(zero_copy_only=False)
+        arrays[name] = values.astype(str) if name in STRING_COLUMNS else values
+    out: list[dict[str, np.ndarray] | None] = []
+    for t in times_s:
+        rows = np.abs(arrays["time_s"] - t) < 0.05
+        out.append({k: v[rows] for k, v in arrays.items()} if rows.any() else None)
+    return out
+
+
+__all__ = [
+    "RecordedRun",
+    "at_sample_step",
+    "read_right_of_way",
+    "read_run",
+    "read_run_meta",
+    "record_period_s",
+    "vehicles_at",
+    "vehicles_at_times",
+]
