@@ -107,7 +107,10 @@ def test_ray_backend_stops_cleanly_and_gives_the_local_bytes(tmp_path, capsys):
 
     data = tmp_path / "ray" / "data"
     proc = _ray_dataset(profile, data)
-    _wait_for(lambda: any(data.glob("*/[!.]*.parquet")), 180, "the first shard from Ray")
+    # a liveness bound, not a speed target: Ray's start takes minutes on a loaded 2-core machine
+    shard = lambda: any(data.glob("*/[!.]*.parquet"))  # noqa: E731
+    _wait_for(lambda: shard() or proc.poll() is not None, 600, "the first shard from Ray")
+    assert proc.poll() is None, f"the Ray build ended before its first shard: {proc.communicate()}"
     os.kill(proc.pid, signal.SIGTERM)  # the driver only, as `timeout` or Slurm do
     _out, err = proc.communicate(timeout=60)
     assert proc.returncode == 143, err

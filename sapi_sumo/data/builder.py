@@ -91,7 +91,8 @@ def shard_files(task: Task) -> dict[str, bytes]:
         here = replace(task, root=Path(scratch))
         build_shard(here)
         paths = [here.shard_path, *(here.spec.out_dir / name for name in RUN_FILES)]
-        return {str(p.relative_to(scratch)): p.read_bytes() for p in paths}
+        # a run without a [signal] programme writes no signal_programme.add.xml
+        return {str(p.relative_to(scratch)): p.read_bytes() for p in paths if p.is_file()}
 
 
 def land_shard(task: Task, files: dict[str, bytes]) -> dict:
@@ -103,7 +104,9 @@ def land_shard(task: Task, files: dict[str, bytes]) -> dict:
         def write_folder(tmp: Path) -> None:
             tmp.mkdir()
             for name in RUN_FILES:
-                (tmp / name).write_bytes(files[str((tracks / name).relative_to(task.root))])
+                key = str((tracks / name).relative_to(task.root))
+                if key in files:
+                    (tmp / name).write_bytes(files[key])
 
         atomic_write(tracks, write_folder)
     atomic_write_bytes(task.shard_path, files[str(task.shard_path.relative_to(task.root))])
