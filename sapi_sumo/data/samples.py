@@ -94,16 +94,22 @@ def samples_table(task: Task) -> pa.Table:
             closed_lane_ids=closed_now,
         )
         frames[frame_of[targets_global]] = out
-    raster = frames[frame_of[hist_rows]]  # (K, 12, C, H, W)
+
+    # Samples in a fixed order: by time, then vehicle (deterministic, and good for
+    # compression). Every per-sample array is built in that order, so the rasters are
+    # gathered once, straight into the column's buffer.
+    last = windows.rows[:, HISTORY_STEPS - 1]
+    vid = cols["vehicle_id"].astype(str)[last]
+    order = np.lexsort((vid, time_s[last]))
+    rows, last, vid = windows.rows[order], last[order], vid[order]
+    raster = frames[frame_of[rows[:, :HISTORY_STEPS]]]  # (K, 12, C, H, W), C-contiguous
 
     # Trajectories in the target's frame at the last history step.
     xy = np.stack([cols["x_m"], cols["y_m"]], axis=1)
-    last = windows.rows[:, HISTORY_STEPS - 1]
     origin = xy[last]
     heading = cols["heading_rad"][last]
-    ego = world_to_ego_batch(xy[windows.rows], origin, heading).astype(np.float32)  # (K, 27, 2)
+    ego = world_to_ego_batch(xy[rows], origin, heading).astype(np.float32)  # (K, 27, 2)
 
-    vid = cols["vehicle_id"].astype(str)[last]
     step_index = np.round(time_s[last] / STEP_S).astype(np.int64)
     junction_kind, control = _network_labels(task, intersections)
     n = k
@@ -121,21 +127,22 @@ def samples_table(task: Task) -> pa.Table:
         "vclass": list(vclass[last]),
         "time_s": time_s[last],
         "speed_mps": cols["speed_mps"][last].astype(np.float32),
-        "distance_to_junction_m": windows.distance_to_junction_m,
-        "movement": list(windows.movement),
-        "lane_change_future": windows.lane_change_future,
-        "stops_future": windows.stops_future,
+        "distance_to_junction_m": windows.distance_to_junction_m[order],
+        "movement": list(windows.movement[order]),
+        "lane_change_future": windows.lane_change_future[order],
+        "stops_future": windows.stops_future[order],
         "origin_x_m": origin[:, 0],
         "origin_y_m": origin[:, 1],
         "origin_heading_rad": heading,
         "history_xy_m": _fixed_list(ego[:, :HISTORY_STEPS]),
         "future_xy_m": _fixed_list(ego[:, HISTORY_STEPS:]),
         "raster": pa.FixedSizeBinaryArray.from_buffers(
-            pa.binary(shape.nbytes), n, [None, pa.py_buffer(np.ascontiguousarray(raster).tobytes())]
+            pa.binary(shape.nbytes),
+            n,
+            [None, pa.py_buffer(raster)],  # no copy
         ),
     }
-    # Rows in a fixed order: by time, then vehicle (deterministic, and good for compression).
-    table = pa.table(
+    return pa.table(
         {
             f.name: pa.array(data[f.name], type=f.type)
             if not isinstance(data[f.name], pa.Array)
@@ -144,8 +151,6 @@ def samples_table(task: Task) -> pa.Table:
         },
         schema=schema,
     )
-    order = np.lexsort((np.asarray(data["vehicle_id"]), data["time_s"]))
-    return table.take(pa.array(order))
 
 
 def _fixed_list(values: np.ndarray) -> pa.FixedSizeListArray:
