@@ -15,6 +15,7 @@ NET      ?=
 PROFILE  ?= default
 DATA     ?= data/$(PROFILE)
 MODEL    ?= sapi
+MODELS   ?=
 RUN      ?= runs/$(MODEL)-$(PROFILE)
 RUNS     ?= runs/*
 REPORT   ?=
@@ -95,7 +96,7 @@ lint: setup
 
 # Table I over several seeds with a learning-rate sweep per model (hours on a 2-core CPU).
 table: setup
-	$(PY) -m sapi_sumo table --profile $(PROFILE) --data $(DATA)
+	$(PY) -m sapi_sumo table --profile $(PROFILE) --data $(DATA) $(MODELS)
 
 bench: setup
 	$(PY) -m sapi_sumo bench
