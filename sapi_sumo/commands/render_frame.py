@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from sapi_sumo.io import FolderKind
+from sapi_sumo.scene.maps import run_network_file
 
 HELP = "write a PNG of one vehicle's scene, LRA, traffic and stacked input"
 # `render-frame --out`: a folder of frame PNGs written by this tool
@@ -54,6 +55,6 @@ def run(args: argparse.Namespace) -> int:
         for out in outs:
             check_new_file(out, overwrite=args.overwrite, owned_parent=FRAMES_FOLDER)
         for target, out in zip(targets, outs, strict=True):
-            render_frame_png(Path(meta["network_file"]), vehicles, target, out)
+            render_frame_png(run_network_file(args.tracks, meta), vehicles, target, out)
             print(f"frame: {out}")
     return 0

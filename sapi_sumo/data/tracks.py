@@ -31,6 +31,7 @@ import pyarrow.parquet as pq
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.horizon import STEP_S
+from sapi_sumo.scene.maps import run_network_file
 from sapi_sumo.sumo.closures import closed_at
 
 STRING_COLUMNS = ("vehicle_id", "vclass", "vtype", "lane_id", "edge_id")
@@ -47,7 +48,7 @@ class RecordedRun:
 
     @property
     def network_file(self) -> Path:
-        return Path(self.meta["network_file"])
+        return run_network_file(self.run_dir, self.meta)
 
 
 def read_run_meta(run_dir: Path) -> dict[str, Any]:

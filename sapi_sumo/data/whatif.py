@@ -28,9 +28,9 @@ from sapi_sumo.data.schema import SPLITS
 from sapi_sumo.data.shards import read_sample, read_split_table
 from sapi_sumo.data.tracks import read_right_of_way, read_run
 from sapi_sumo.horizon import HISTORY_STEPS, STEP_S
+from sapi_sumo.scene.maps import read_map
 from sapi_sumo.scene.raster import RasterConfig, Rasteriser
 from sapi_sumo.sumo.build import resolve_network
-from sapi_sumo.sumo.netreader import read_lane_graph
 
 SIGNAL_EDITS = {"green": "G", "red": "r"}
 
@@ -96,10 +96,10 @@ def edited_stacks(info: DatasetInfo, sample: dict[str, Any], edit: Edit) -> Edit
     if not (run_dir / "run.json").is_file():
         raise ConfigError(f"{run_dir}: the sample's run folder is missing from the dataset")
     run = read_run(run_dir)
-    network = Path(run.meta["network_file"])
+    network = run.network_file
     if not network.is_file():
         network = resolve_network(run.meta["scenario"]["network"])
-    graph = read_lane_graph(network)
+    graph = read_map(network)
     for lane in edit.close_lanes:
         if lane not in graph.lanes or graph.lanes[lane].is_internal:
             raise ConfigError(f"--close-lane: {lane!r} is no lane of {network}")

@@ -16,6 +16,7 @@ import numpy as np
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.tracks import read_run_meta, vehicles_at, vehicles_at_times
+from sapi_sumo.scene.maps import run_network_file
 from sapi_sumo.scene.render_sample import Scene, scene_at
 
 log = logging.getLogger(__name__)
@@ -100,7 +101,7 @@ def load_scene(data_dir: str | Path, run_id: str, time_s: float) -> Scene | None
         found_s, vehicles = vehicles_at(folder, time_s, ("time_s", *TRACK_COLUMNS))
         if abs(found_s - time_s) > 0.05:
             raise ConfigError(f"{folder}: no vehicle at t = {time_s:.1f} s")
-        return scene_at(Path(meta.get("network_file", "")), vehicles)
+        return scene_at(run_network_file(folder, meta), vehicles)
     except ConfigError as exc:
         log.warning("%s; renders fall back to the sample's rasters", exc)
         return None
@@ -115,7 +116,7 @@ def load_scenes(data_dir: str | Path, run_id: str, times_s: list[float]) -> list
         steps = vehicles_at_times(folder, times_s, ("time_s", *TRACK_COLUMNS))
         if any(step is None for step in steps):
             raise ConfigError(f"{folder}: no vehicle at some time of {times_s[0]:.1f} s ...")
-        network = Path(meta.get("network_file", ""))
+        network = run_network_file(folder, meta)
         return [scene_at(network, step) for step in steps if step is not None]
     except ConfigError as exc:
         log.warning("%s; animations fall back to the sample's rasters", exc)

@@ -16,8 +16,8 @@ import cv2
 import numpy as np
 
 from sapi_sumo.scene.frames import ego_to_world, to_canvas_px
+from sapi_sumo.scene.maps import read_map
 from sapi_sumo.scene.raster import RasterConfig, Rasteriser, box_corners
-from sapi_sumo.sumo.netreader import read_lane_graph
 
 ARRAY_KEYS = ("x_m", "y_m", "heading_rad", "speed_mps", "length_m", "width_m", "lane_pos_m")
 LIST_KEYS = ("lane_ids", "vclass")
@@ -58,7 +58,7 @@ def render_frame_png(
     arrays = {k: np.asarray(vehicles_at_step[k], dtype=np.float64) for k in ARRAY_KEYS}
     lists = {k: [str(v) for v in vehicles_at_step[k]] for k in LIST_KEYS}
 
-    graph = read_lane_graph(net_path)
+    graph = read_map(net_path)
     rasteriser = Rasteriser(graph, cfg)
     display = Rasteriser(graph, replace(cfg, anti_alias=True))  # exact (uninset) strips
     frame = rasteriser.render(

@@ -24,8 +24,8 @@ import cv2
 import numpy as np
 
 from sapi_sumo.scene.frames import from_canvas_px, to_canvas_px, world_to_ego
+from sapi_sumo.scene.maps import read_map
 from sapi_sumo.scene.raster import box_corners
-from sapi_sumo.sumo.netreader import read_lane_graph
 
 DEFAULT_SIZE_M = (4.6, 1.8)  # length, width of a target missing from the tracks
 
@@ -116,7 +116,7 @@ class Scene:
 
 def scene_at(network_file: Path, vehicles: dict[str, np.ndarray]) -> Scene:
     """The Scene of a render: every lane of the network, and the given vehicles."""
-    graph = read_lane_graph(network_file)
+    graph = read_map(network_file)
     lanes = tuple((lane.shape_xy_m, lane.width_m) for lane in graph.lanes.values())
     return Scene(lanes=lanes, vehicles=dict(vehicles))
 
