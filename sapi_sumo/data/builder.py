@@ -65,6 +65,7 @@ def _dataset_members() -> tuple[str, ...]:
         "examples.png",
         *(f"{split}/*.parquet" for split in SPLITS),
         *(f"tracks/*/{name}" for name in RUN_FILES),
+        "tracks/*/log_map_archive_*.json",  # an imported run's map (data/av2_runs.py)
         *(f"{NETWORKS}/*/{name}" for name in MEMBER_FILES),
     )
 

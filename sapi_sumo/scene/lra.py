@@ -48,6 +48,7 @@ LraPolygons = tuple[np.ndarray, tuple[tuple[int, int], ...]]
 # Channel 2: polygons as LraPolygons plus each polygon's value (ascending: max wins)
 SignalPolygons = tuple[np.ndarray, tuple[tuple[int, int], ...], tuple[int, ...]]
 NO_SIGNAL: SignalPolygons = (np.zeros((0, 2)), (), ())
+NO_LRA: LraPolygons = (np.zeros((0, 2)), ())
 Key = tuple[str, int, str, int]  # lane, quantised position, vClass, quantised behind
 
 
@@ -116,8 +117,11 @@ class LraCache:
         lane_pos_m: SUMO's lane position of the front bumper; length_m: the target's length
         (c1 starts that far behind, unless `behind_m` is fixed); signal_states: tls id ->
         SUMO state string at this step, or None (no signal information); closed: closed
-        lanes as `closed()` returns them.
+        lanes as `closed()` returns them. An empty lane id (a target on no mapped lane of an
+        imported map) has no LRA.
         """
+        if not lane_id:  # a target on no mapped lane (imported real data): no LRA
+            return NO_LRA, NO_SIGNAL
         key = self.key(lane_id, lane_pos_m, vclass, length_m)
         uses_signals = self.mode != "static" and bool(signal_states)
         if not uses_signals and not closed:  # no light in force and nothing closed

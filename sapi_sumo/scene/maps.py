@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from sapi_sumo.config import ConfigError
+from sapi_sumo.scene.av2_lanes import read_av2_map
 from sapi_sumo.sumo.netreader import LaneGraph, read_lane_graph
 
 AV2_MAP_PREFIX = "log_map_archive_"
@@ -34,6 +35,8 @@ def read_map(path: str | Path) -> LaneGraph:
 
     Raises ConfigError naming the file when it is missing or not a map of either kind.
     """
+    if is_av2_map(path):
+        return read_av2_map(path)  # scene/av2_lanes.py: the conversion rules
     if Path(path).suffix == ".json":
         raise ConfigError(f"{path}: not a map (expected a SUMO .net.xml or {AV2_MAP_PREFIX}*.json)")
     return read_lane_graph(path)

@@ -36,6 +36,10 @@ class Lane:
         one, else its target lane (internal lanes list their own outgoing connections).
     left_id / right_id: neighbour lanes on the same edge (index + 1 / index - 1), or None.
     change_left / change_right: vClasses allowed to change to that neighbour; None = all.
+    left_boundary_xy_m / right_boundary_xy_m: (P, 2) the lane's painted boundaries, vertex i
+        paired with centre-line vertex i, for maps that draw them (Argoverse 2,
+        scene/av2_lanes.py): the lane strip then follows them (scene/lanegraph.py). None for
+        SUMO lanes, whose strip is the centre line offset by +- width / 2.
     """
 
     lane_id: str
@@ -51,6 +55,8 @@ class Lane:
     right_id: str | None
     change_left: frozenset[str] | None
     change_right: frozenset[str] | None
+    left_boundary_xy_m: np.ndarray | None = None
+    right_boundary_xy_m: np.ndarray | None = None
 
     def allows(self, vclass: str) -> bool:
         """Whether vehicles of `vclass` may drive on this lane."""
