@@ -38,7 +38,7 @@ overwrite_arg = $(if $(OVERWRITE),--overwrite)
 backend_arg   = $(if $(BACKEND),--backend $(BACKEND))
 train_launch  = $(if $(NPROC),$(PY) -m torch.distributed.run --standalone --nproc_per_node=$(NPROC),$(PY))
 
-.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval table export-av2 demo test lint bench gpu-check clean
+.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval table export-av2 import-av2 demo test lint bench gpu-check clean
 
 setup: $(VENV)/.installed
 
@@ -77,6 +77,12 @@ eval: setup
 # A dataset recorded every 0.1 s as Argoverse 2 scenarios (README, "Argoverse 2 export").
 export-av2: setup
 	$(PY) -m sapi_sumo export-av2 --data $(DATA) --out $(AV2_OUT) $(overwrite_arg)
+
+# Argoverse 2 scenarios or sensor logs (a root, a split or one folder) as a dataset folder
+# (docs/real-data.md): make import-av2 AV2=~/av2/motion-forecasting/val DATA=data/av2-val
+AV2 ?=
+import-av2: setup
+	$(PY) -m sapi_sumo import-av2 --av2 $(AV2) --data $(DATA) --profile $(PROFILE) $(worker_args) $(overwrite_arg)
 
 # The whole chain at a small size: networks, dataset, SAPI + constant velocity, report.
 demo: setup

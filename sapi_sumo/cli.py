@@ -38,6 +38,7 @@ COMMANDS = {
     "table": "table",
     "export": "export",
     "export-av2": "export_av2",
+    "import-av2": "import_av2",
     "bench": "bench",
     "gpu-check": "gpu_check",
     "clean": "clean",

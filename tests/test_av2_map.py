@@ -14,6 +14,7 @@ from sapi_sumo.data.av2_map import network_map
 from sapi_sumo.scene.av2_lanes import ROAD_CLASSES, may_cross, read_av2_map
 from sapi_sumo.scene.lanegraph import reachable_segments, reaches_map_edge, segment_polygon
 from sapi_sumo.scene.maps import read_map
+from sapi_sumo.scene.raster import Rasteriser
 from sapi_sumo.sumo.build import resolve_network
 from sapi_sumo.sumo.netreader import read_lane_graph
 
@@ -128,6 +129,30 @@ def test_the_strip_follows_the_boundaries(tmp_path):
     inset = segment_polygon(lane, 0.0, lane.length_m, 0.5)
     assert inset[:, 1].min() == pytest.approx(0.5, abs=0.01)
     assert inset[:, 0].min() == pytest.approx(0.5, abs=0.1)
+
+
+def test_the_rasteriser_draws_the_boundary_strips(tmp_path):
+    """The LRA pieces the rasteriser draws for a map with boundaries are the boundary strips,
+    whole lanes and cut pieces alike (not the centre line +- half the mean width)."""
+    seg = _segment(1, 0.0, successors=[2])
+    seg["left_lane_boundary"] = _pts((0, 3.0), (20, 5.0))  # widening from 3 to 5 m
+    nxt = _segment(2, 0.0)
+    for side in ("left_lane_boundary", "right_lane_boundary"):
+        nxt[side] = [{**p, "x": p["x"] + 20.0} for p in nxt[side]]
+    nxt["left_lane_boundary"] = _pts((20, 5.0), (40, 5.0))
+    graph = read_map(_write(tmp_path, [seg, nxt]))
+    rasteriser = Rasteriser(graph)
+    verts, bounds = rasteriser.lra_polygons("1", 15.0, "passenger", length_m=5.0)
+    pieces = [verts[a:b] for a, b in bounds]
+    inset = rasteriser.inset_m
+    expected = [
+        segment_polygon(graph.lanes["1"], 10.0, graph.lanes["1"].length_m, inset),
+        segment_polygon(graph.lanes["2"], 0.0, graph.lanes["2"].length_m, inset),
+    ]
+    assert len(pieces) == 2
+    for piece, want in zip(pieces, expected, strict=True):
+        assert np.allclose(piece, want)
+    assert verts[:, 1].max() > 4.0  # the widening boundary, not a 4 m strip around y = 2
 
 
 def test_our_export_reads_back_as_the_sumo_strips(tmp_path):

@@ -303,6 +303,14 @@ def bench_eval(work: Path) -> dict[str, str]:
     }
 
 
+@bench("import")
+def bench_import(work: Path) -> dict[str, str]:
+    """import-av2 on >= 1,000 round-trip scenarios and on the Miami log (data/av2_bench.py)."""
+    from sapi_sumo.data.av2_bench import import_rate
+
+    return import_rate(work)
+
+
 @bench("ray")
 def bench_ray(work: Path) -> dict[str, str]:
     """The default profile with 2 workers on the process pool, then on a local Ray instance

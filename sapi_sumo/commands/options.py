@@ -11,7 +11,14 @@ PROFILE_HELP = "a profile of sapi_sumo/profiles (tiny, demo, default, paper) or 
 def add_train_options(p: argparse.ArgumentParser) -> None:
     """What `train` and `train-all` both take."""
     p.add_argument("--profile", default="default", help=PROFILE_HELP)
-    p.add_argument("--data", type=Path, default=None, help="dataset folder [data/<profile>]")
+    p.add_argument(
+        "--data",
+        type=Path,
+        action="append",
+        default=None,
+        help="dataset folder [data/<profile>]; repeat to train on several together, mixed by "
+        "[train] data_weights (docs/real-data.md)",
+    )
     p.add_argument("--device", default=None, help="auto (CUDA when present) | cpu | cuda[:n]")
     p.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
     p.add_argument(

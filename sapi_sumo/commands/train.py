@@ -30,6 +30,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="run folder [runs/<model>-<profile>]",
     )
+    p.add_argument(
+        "--init",
+        type=Path,
+        default=None,
+        help="start from this run folder's best weights (fine-tuning; recorded as train.init)",
+    )
     add_train_options(p)
 
 
@@ -53,6 +59,10 @@ def model_settings(args: argparse.Namespace, model: str) -> tuple[dict, Any, dic
         if args.device not in ("auto", "cpu") and not args.device.startswith("cuda"):
             raise ConfigError(f"--device: {args.device!r} must be auto, cpu or cuda[:n]")
         config = replace(config, device=args.device)
+    if getattr(args, "init", None) is not None:
+        if not args.init.exists():
+            raise ConfigError(f"--init: {args.init}: no such run folder or checkpoint")
+        config = replace(config, init=str(args.init))
     if args.epochs is not None:
         if args.epochs < 1:
             raise ConfigError(f"--epochs: {args.epochs} must be >= 1")
@@ -65,13 +75,15 @@ def model_settings(args: argparse.Namespace, model: str) -> tuple[dict, Any, dic
     return profile, config, model_kwargs
 
 
-def data_folder(args: argparse.Namespace) -> Path:
+def data_folder(args: argparse.Namespace) -> list[Path]:
+    """The --data folders (repeatable) or the profile's default, data/<profile>."""
     from sapi_sumo.config import ConfigError
 
-    data = args.data or Path("data") / Path(args.profile).stem
-    if data.exists() and not data.is_dir():
-        raise ConfigError(f"{data}: is a file, expected a dataset folder")
-    return data
+    folders = args.data or [Path("data") / Path(args.profile).stem]
+    for data in folders:
+        if data.exists() and not data.is_dir():
+            raise ConfigError(f"{data}: is a file, expected a dataset folder")
+    return folders
 
 
 def train_one(args: argparse.Namespace, name: str, run_dir: Path) -> dict:

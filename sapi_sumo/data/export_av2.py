@@ -58,8 +58,8 @@ from sapi_sumo.io import (
     refuse_foreign,
 )
 from sapi_sumo.progress import progress
+from sapi_sumo.scene.maps import read_map
 from sapi_sumo.sumo.build import network_stem
-from sapi_sumo.sumo.netreader import read_lane_graph
 
 log = logging.getLogger(__name__)
 
@@ -227,7 +227,7 @@ def _samples(data_dir: Path, splits: Sequence[str]) -> dict[str, dict]:
     for split in splits:
         if split not in SPLITS:
             raise ConfigError(f"--split: {split!r} is not one of {', '.join(SPLITS)}")
-        if info.split_rows(split) == 0:
+        if split not in info.shards or info.split_rows(split) == 0:  # (an import may lack one)
             continue
         table = read_split_table(info, split, META)
         chosen[split] = {name: table.column(name).to_pylist() for name in META}
@@ -315,7 +315,7 @@ def _write(
                     loaded = (run_id, _RunTracks.read(folders[run_id]))
                 tracks = loaded[1]
                 if tracks.network not in maps:
-                    maps[tracks.network] = network_map(read_lane_graph(tracks.network))
+                    maps[tracks.network] = network_map(read_map(tracks.network))
                 table = scenario_table(
                     tracks, sample_id, chosen["vehicle_id"][i], chosen["time_s"][i]
                 )

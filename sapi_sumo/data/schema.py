@@ -43,6 +43,12 @@ Columns
   future_xy_m         list<float32>[30]  (15, 2) in the sample frame
   raster              binary[12*C*H*W]   uint8 (12, C, H, W)
 
+Optional columns (FLAG_COLUMNS, bool): only imported real data (`import-av2`, data/av2_samples.py)
+carries them, after `raster`; SUMO shards never do, and every reader takes shards with or
+without them. parked: the target moves under 2 m over its window; off_map: on no mapped lane
+at some history step; lra_truncated: its LRA ran into the edge of the (cropped) map at some
+history step; near_intersection: an intersection lane within 30 m ahead at the last step.
+
 Schema metadata (key `sapi_sumo`): JSON with schema_version, raster_shape [12, C, H, W],
 metres_per_px, d_m, step_s, and `lra` unless it is "static" (so a static dataset keeps the
 bytes it had before the option existed; a missing `lra` means "static").
@@ -123,6 +129,24 @@ def sample_schema(
     if lra != "static":
         meta["lra"] = lra
     return pa.schema(fields, metadata={METADATA_KEY: json.dumps(meta, sort_keys=True).encode()})
+
+
+FLAG_COLUMNS = ("parked", "off_map", "lra_truncated", "near_intersection")
+PARKED_MAX_M = 2.0
+"""A target that stays within this distance of its first position over its window is parked
+(the stored flag of imported data; eval derives the same label for every dataset)."""
+
+
+def flagged_schema(schema: pa.Schema) -> pa.Schema:
+    """`schema` with the optional FLAG_COLUMNS appended (imported real data)."""
+    for name in FLAG_COLUMNS:
+        schema = schema.append(pa.field(name, pa.bool_()))
+    return schema
+
+
+def flag_columns(schema: pa.Schema) -> tuple[str, ...]:
+    """The optional flag columns a shard schema holds (none for SUMO shards)."""
+    return tuple(name for name in FLAG_COLUMNS if name in schema.names)
 
 
 STOPPED_MPS = 0.5  # below: stopped (as `stops_future`)

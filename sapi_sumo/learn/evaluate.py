@@ -86,8 +86,12 @@ def sample_subsets(
     `moving` (the target moves at least 1 m over its window, data/policy.py's still_mask);
     on a dataset split by intersection also `seen` (networks its train split holds: test
     runs of training intersections, in-distribution) and `held_out` (networks it does not),
-    and each of those two on moving samples only (`seen_moving`, `held_out_moving`)."""
+    and each of those two on moving samples only (`seen_moving`, `held_out_moving`); on
+    imported real data with the `lra_truncated` flag also `moving_not_truncated` (moving, and
+    the LRA never cut short by the map's edge in the history)."""
     out = {"moving": ~still_mask(preds["history"], preds["gt"])}
+    if "lra_truncated" in preds:
+        out["moving_not_truncated"] = out["moving"] & ~np.asarray(preds["lra_truncated"], bool)
     trained_on = dataset.manifest.get("intersections", {}).get("trained_on")
     if trained_on is not None:
         table = read_split_table(dataset, split, ["network"])
@@ -104,7 +108,8 @@ def model_results(
 ) -> dict[str, Any]:
     """The results.json entry of one model from `predict_split` output; `subsets` (named
     sample masks, `sample_subsets`) get the paper's metrics of their own."""
-    groups = {name: preds[name] for name in BREAKDOWN_COLUMNS}
+    names = (*BREAKDOWN_COLUMNS, *preds.get("flag_columns", ()))
+    groups = {name: preds[name] for name in names}
     config = read_run_config(Path(preds["run_dir"]))
     subset_metrics = {
         name: paper_metrics(preds["pred"][mask], preds["gt"][mask])

@@ -21,8 +21,9 @@ import torch
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.manifest import DatasetInfo, open_dataset
-from sapi_sumo.data.schema import starts_future
-from sapi_sumo.data.shards import read_split_table
+from sapi_sumo.data.policy import still_mask
+from sapi_sumo.data.schema import FLAG_COLUMNS, PARKED_MAX_M, flag_columns, starts_future
+from sapi_sumo.data.shards import open_shard, read_split_table
 from sapi_sumo.data.stream import make_loader
 from sapi_sumo.horizon import FUTURE_STEPS
 from sapi_sumo.learn.checkpoint import model_from_checkpoint
@@ -43,9 +44,13 @@ STORED_BREAKDOWNS = (
     "lane_change_future",
     "stops_future",
 )
-# labels derived from the trajectories, not stored in the shards (data/schema.py)
-DERIVED_BREAKDOWNS = ("starts_future",)
+# labels derived from the trajectories, not stored in the shards (data/schema.py); `parked`
+# is also stored by imported real data, which is then read instead (the same definition)
+DERIVED_BREAKDOWNS = ("starts_future", "parked")
 BREAKDOWN_COLUMNS = STORED_BREAKDOWNS + DERIVED_BREAKDOWNS
+# optional flags of imported real data (schema.FLAG_COLUMNS), broken down where every shard
+# of the split has them
+OPTIONAL_BREAKDOWNS = tuple(name for name in FLAG_COLUMNS if name not in DERIVED_BREAKDOWNS)
 
 
 META_COLUMNS = (
@@ -72,10 +77,20 @@ def _check_resolution(run_dir: Path, dataset: DatasetInfo) -> None:
         )
 
 
+def split_flags(dataset: DatasetInfo, split: str) -> tuple[str, ...]:
+    """The optional flag columns every shard of `split` holds (none for SUMO data)."""
+    common: set[str] | None = None
+    for shard in dataset.split_shards(split):
+        names = set(flag_columns(open_shard(dataset, shard).schema_arrow))
+        common = names if common is None else common & names
+    return tuple(name for name in FLAG_COLUMNS if name in (common or set()))
+
+
 def _meta_arrays(dataset: DatasetInfo, split: str) -> dict[str, np.ndarray]:
-    table = read_split_table(dataset, split, META_COLUMNS)
+    columns = (*META_COLUMNS, *split_flags(dataset, split))
+    table = read_split_table(dataset, split, columns)
     out = {}
-    for name in META_COLUMNS:
+    for name in columns:
         column = table.column(name)
         if pa.types.is_string(column.type) or pa.types.is_large_string(column.type):
             out[name] = np.asarray(column.to_pylist(), dtype=str)
@@ -97,8 +112,8 @@ def predict_split(
         pred (N, 15, 2) float32 (the most probable mode), gt (N, 15, 2) float32, history
             (N, 12, 2) float32: metres in the sample frame; modes (N, K, 15, 2) float32 and
             mode_probs (N, K) float32 (K = 1, p = 1 for a single-mode model); sample_id (N,)
-            str; every column of META_COLUMNS (N,) and the derived labels
-            DERIVED_BREAKDOWNS (N,);
+            str; every column of META_COLUMNS (N,), the derived labels DERIVED_BREAKDOWNS
+            (N,) and the optional flags the split holds (N,), named in flag_columns;
         model (registry name), model_config, run_dir (str), checkpoint (str),
         samples_per_s (model time only: host-to-device copy + forward),
         samples_per_s_with_loading (wall time including reading and decoding the shards).
@@ -162,6 +177,9 @@ def predict_split(
     pred = modes[np.arange(rows), np.argmax(mode_probs, axis=1)]  # the most probable mode
     meta = _meta_arrays(info, split)
     meta["starts_future"] = starts_future(history, gt, meta["speed_mps"])
+    if "parked" not in meta:
+        meta["parked"] = still_mask(history, gt, PARKED_MAX_M)
+    flags = tuple(name for name in OPTIONAL_BREAKDOWNS if name in meta)
     return {
         "pred": pred,
         "modes": modes,
@@ -169,6 +187,7 @@ def predict_split(
         "gt": gt,
         "history": history,
         **meta,
+        "flag_columns": flags,
         "model": name,
         "model_config": dict(model.config),
         "run_dir": str(run_dir),
@@ -190,6 +209,8 @@ __all__ = [
     "CHECKPOINT_NAME",
     "DERIVED_BREAKDOWNS",
     "META_COLUMNS",
+    "OPTIONAL_BREAKDOWNS",
     "constant_velocity_xy",
     "predict_split",
+    "split_flags",
 ]

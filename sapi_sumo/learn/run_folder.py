@@ -17,6 +17,7 @@ import io
 import json
 import logging
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -66,15 +67,24 @@ RUN_FOLDER = FolderKind("run", RUN_FILES, _is_legacy_run)
 def resolved_config(
     model_config: dict[str, Any],
     config: TrainConfig,
-    dataset: DatasetInfo,
+    dataset: DatasetInfo | Sequence[DatasetInfo],
     profile_source: str | None,
 ) -> dict[str, Any]:
-    """What config.json records: everything that made the run."""
+    """What config.json records: everything that made the run. Several datasets (trained
+    on together): "dataset" describes the first with every name joined by "+", and
+    "datasets" lists each."""
+    datasets = [dataset] if isinstance(dataset, DatasetInfo) else list(dataset)
+    described = datasets[0].describe()
+    extra: dict[str, Any] = {}
+    if len(datasets) > 1:
+        described["name"] = "+".join(d.name for d in datasets)
+        extra["datasets"] = [d.describe() for d in datasets]
     return to_dict(
         {
+            **extra,
             "model": model_config,
             "train": config,
-            "dataset": dataset.describe(),
+            "dataset": described,
             "profile_source": profile_source,
             "package_version": __version__,
             "torch_version": str(torch.__version__),

@@ -19,24 +19,20 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import torch
 from torch import nn
-from torch.utils.data import DataLoader
 
-from sapi_sumo.config import ConfigError
-from sapi_sumo.data.manifest import DatasetInfo, open_dataset
-from sapi_sumo.data.stream import ShardStream, make_loader
+from sapi_sumo.data.manifest import DatasetInfo
 from sapi_sumo.io import claim_folder
 from sapi_sumo.learn.checkpoint import capture_rng, load_checkpoint, restore_rng, save_checkpoint
 from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
 from sapi_sumo.learn.distributed import ONE_PROCESS, Ranks
-from sapi_sumo.learn.evaluate import evaluate_batches
 from sapi_sumo.learn.loss import model_loss
 from sapi_sumo.learn.run_folder import (
     RUN_FOLDER,
@@ -49,6 +45,13 @@ from sapi_sumo.learn.run_folder import (
     write_metrics,
 )
 from sapi_sumo.learn.train_config import TrainConfig, lr_at
+from sapi_sumo.learn.train_data import (
+    check_splits,
+    load_init,
+    open_datasets,
+    train_loader,
+)
+from sapi_sumo.learn.train_data import validate as validate_on
 from sapi_sumo.models.base import TrajectoryModel
 from sapi_sumo.models.registry import create_model
 from sapi_sumo.progress import progress
@@ -71,7 +74,7 @@ class Progress:
 
 
 def train(
-    data_dir: str | Path,
+    data_dir: str | Path | Sequence[str | Path],
     run_dir: str | Path,
     model_name: str,
     config: TrainConfig,
@@ -85,6 +88,7 @@ def train(
     """Train `model_name` on the train split of `data_dir`, validate on val; write `run_dir`.
 
     Args:
+        data_dir: a dataset folder, or several trained on together (learn/train_data.py).
         model_kwargs: extra create_model arguments (the profile's `[model]` table).
         resume: continue from run_dir/checkpoint_last.pt (same step, optimiser, RNG, shuffle);
             a run without a checkpoint starts from the beginning.
@@ -98,7 +102,8 @@ def train(
         training steps; NaN when it trained none). The same on every rank under torchrun.
     """
     run_dir = Path(run_dir)
-    dataset = open_dataset(data_dir)
+    datasets = open_datasets(data_dir, config)
+    dataset = datasets[0]  # the raster every dataset shares
     ranks = Ranks.from_env()
     ranks.check_batch(config.batch_size)
     device = ranks.device(resolve_device(config.device))
@@ -113,8 +118,8 @@ def train(
             in_channels=dataset.raster_channels,  # 2, or 3 with the signal channel
             **dict(model_kwargs or {}),
         )
-        _check_splits(dataset, model.requires_training, ranks)
-        resolved = resolved_config(model.config, config, dataset, profile_source)
+        check_splits(datasets, model.requires_training, ranks)
+        resolved = resolved_config(model.config, config, datasets, profile_source)
         scratch = ("config.json", "metrics.csv", "curves.png")
         with ranks.group(device), ExitStack() as held:
 
@@ -128,10 +133,10 @@ def train(
                 return ranks.from_main(lambda: _finished_summary(run_dir, model_name))
             if not model.requires_training:
                 return ranks.from_main(
-                    lambda: _write_untrained_run(dataset, run_dir, model, config, device, resolved)
+                    lambda: _write_untrained_run(datasets, run_dir, model, config, device, resolved)
                 )
             return _fit(
-                dataset, run_dir, model, config, device, resolved, mode == "resume",
+                datasets, run_dir, model, config, device, resolved, mode == "resume",
                 stop_after_epoch, ranks,
             )  # fmt: skip
     finally:
@@ -139,7 +144,7 @@ def train(
 
 
 def _fit(
-    dataset: DatasetInfo,
+    datasets: list[DatasetInfo],
     run_dir: Path,
     model: TrajectoryModel,
     config: TrainConfig,
@@ -152,7 +157,7 @@ def _fit(
     """The training loop: epochs of optimiser steps, validation, checkpoints, early stop."""
     model.to(device)
     net = ranks.wrap(model, device)  # what trains: DDP around `model` under torchrun
-    train_loader, stream, batches = _train_loader(dataset, config, device, ranks)
+    loader, stream, batches = train_loader(datasets, config, device, ranks)
     total_steps = config.epochs * batches
     optimizer = torch.optim.AdamW(
         model.parameters(), lr=config.lr, weight_decay=config.weight_decay
@@ -160,7 +165,7 @@ def _fit(
     scaler = torch.amp.GradScaler(device.type, enabled=config.amp and device.type == "cuda")
 
     def validate() -> dict[str, float]:  # on rank 0; every rank gets the numbers
-        return ranks.from_main(lambda: _validate(dataset, model, config, device))
+        return ranks.from_main(lambda: validate_on(datasets, model, config, device))
 
     def checkpoint(name: str, state: Progress, with_optimizer: bool) -> None:
         if ranks.is_main:
@@ -168,8 +173,10 @@ def _fit(
                   config, total_steps, resolved, state)  # fmt: skip
 
     if resume:
-        state, rows = _resume(run_dir, dataset, model, optimizer, scaler, config, ranks)
+        state, rows = _resume(run_dir, datasets[0], model, optimizer, scaler, config, ranks)
     else:
+        if config.init:  # a fresh run from another run's weights (every rank reads them)
+            load_init(model, config, datasets[0])
         state, rows = Progress(), [metrics_row(0, 0, 0.0, math.nan, 0.0, validate())]
         if ranks.is_main:
             write_metrics(run_dir, rows)
@@ -181,7 +188,7 @@ def _fit(
         stream.set_epoch(epoch)
         started = time.perf_counter()
         count = min(batches, stream.steps_per_epoch())
-        bar = progress(ranks.lockstep(train_loader, count), f"epoch {epoch}/{config.epochs}",
+        bar = progress(ranks.lockstep(loader, count), f"epoch {epoch}/{config.epochs}",
                        total=count, unit="batch", leave=False)  # fmt: skip
         state.step, train_loss, lr = train_epoch(
             net, bar, optimizer, scaler, config, step=state.step, total_steps=total_steps,
@@ -203,26 +210,6 @@ def _fit(
             break
     ranks.barrier()  # every rank returns once rank 0 has written the last checkpoint
     return _summary(run_dir, str(model.config["name"]), state)
-
-
-def _train_loader(
-    dataset: DatasetInfo, config: TrainConfig, device: torch.device, ranks: Ranks
-) -> tuple[DataLoader, ShardStream, int]:
-    """This rank's train loader, its stream, and the steps of an epoch (the same on every
-    rank: the busiest rank's batches, at most max_train_batches_per_epoch)."""
-    loader = make_loader(
-        dataset, "train", ranks.check_batch(config.batch_size), shuffle=True,
-        seed=config.seed, workers=config.workers, pin_memory=device.type == "cuda",
-        rank=ranks.rank, world_size=ranks.world_size,
-    )  # fmt: skip
-    stream = cast(ShardStream, loader.dataset)
-    # With several workers an epoch's batch count can vary by a partial batch; the schedule
-    # uses epoch 1's count (lr_at clamps past the end).
-    stream.set_epoch(1)
-    batches = stream.steps_per_epoch()
-    if config.max_train_batches_per_epoch:
-        batches = min(batches, config.max_train_batches_per_epoch)
-    return loader, stream, batches
 
 
 def _end_epoch(state: Progress, val: dict, config: TrainConfig, checkpoint) -> None:
@@ -290,30 +277,6 @@ def train_epoch(
 # The pieces of the loop
 
 
-def _check_splits(dataset: DatasetInfo, trains: bool, ranks: Ranks) -> None:
-    for split in ("train", "val") if trains else ("val",):
-        if dataset.split_rows(split) == 0:
-            raise ConfigError(
-                f"{dataset.root / 'manifest.json'}: the {split} split has no samples; "
-                "nothing to train or validate on"
-            )
-    groups = len(ShardStream(dataset, "train", 1, shuffle=False).units) if trains else 0
-    if ranks.distributed and groups < ranks.world_size:
-        raise ConfigError(
-            f"{dataset.root / 'manifest.json'}: the train split has {groups} row groups, "
-            f"fewer than the {ranks.world_size} processes; use fewer processes"
-        )
-
-
-def _validate(
-    dataset: DatasetInfo, model: nn.Module, config: TrainConfig, device: torch.device
-) -> dict[str, float]:
-    loader = make_loader(dataset, "val", config.batch_size, shuffle=False, workers=config.workers)
-    batches = progress(loader, "validate", unit="batch", leave=False)
-    metrics = evaluate_batches(model, batches, device, config.huber_delta_m)
-    return {f"val_{k}": v for k, v in metrics.items()}
-
-
 def _save(
     path: Path,
     model: nn.Module,
@@ -373,10 +336,10 @@ def _resume(
     return state, rows
 
 
-def _write_untrained_run(dataset, run_dir, model, config, device, resolved) -> dict[str, Any]:
+def _write_untrained_run(datasets, run_dir, model, config, device, resolved) -> dict[str, Any]:
     """A model without parameters (constant velocity): a run folder like any other."""
     model.to(device)
-    row = metrics_row(0, 0, 0.0, math.nan, 0.0, _validate(dataset, model, config, device))
+    row = metrics_row(0, 0, 0.0, math.nan, 0.0, validate_on(datasets, model, config, device))
     write_metrics(run_dir, [row])
     write_curves(run_dir, [row])
     state = Progress(best_ade=row["val_ade_6s"], finished=True)

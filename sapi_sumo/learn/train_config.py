@@ -21,6 +21,7 @@ RESUME_FIXED = (
     "grad_clip",
     "seed",
     "max_train_batches_per_epoch",
+    "data_weights",
 )
 
 
@@ -45,6 +46,10 @@ class TrainConfig:
     max_train_batches_per_epoch: int = 0  # 0 = all (time-boxing on CPU)
     eval_every_epochs: int = 1
     num_threads: int = 0  # torch CPU threads; 0 = torch default
+    # several --data folders: row groups drawn per epoch by these weights, one per folder in
+    # order (data/mix.py); () = every row group once an epoch
+    data_weights: tuple[float, ...] = ()
+    init: str = ""  # a run folder (or checkpoint) whose best weights a fresh run starts from
 
     def __post_init__(self) -> None:
         for key in ("epochs", "batch_size", "eval_every_epochs"):
@@ -60,6 +65,12 @@ class TrainConfig:
             require(getattr(self, key) >= 0, key, getattr(self, key), "must be >= 0")
         for key in ("lr", "huber_delta_m"):
             require(getattr(self, key) > 0, key, getattr(self, key), "must be > 0")
+        require(
+            all(isinstance(w, int | float) and w >= 0 for w in self.data_weights),
+            "data_weights",
+            list(self.data_weights),
+            "must be numbers >= 0, one per --data folder",
+        )
         require(
             self.lr_schedule in ("cosine", "constant"),
             "lr_schedule",

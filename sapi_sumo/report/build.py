@@ -45,12 +45,13 @@ from sapi_sumo.io import (
     refuse_foreign,
     temp_path,
 )
-from sapi_sumo.learn.evaluate import evaluate_runs
+from sapi_sumo.learn.evaluate import evaluate_runs, sample_subsets
 from sapi_sumo.learn.predict import constant_velocity_xy
 from sapi_sumo.progress import progress
 from sapi_sumo.report.animation import animation_frames, save_gif
 from sapi_sumo.report.examples import load_scene, load_scenes, pick_examples
 from sapi_sumo.report.html import report_html
+from sapi_sumo.report.paired import paired_markdown, paired_vs_reference
 from sapi_sumo.report.tables import PAPER_TABLE_I, json_safe, markdown_table, results_markdown
 from sapi_sumo.scene.render_sample import render_scenario
 from sapi_sumo.viz.charts import line_chart
@@ -241,6 +242,10 @@ def write_report(
     results, all_preds = evaluate_runs(run_dirs, dataset, split, device, batch_size=batch_size)
     results.update(paper_table_i=PAPER_TABLE_I, renders={})
     entries = results["models"]
+    first = next(iter(all_preds.values()))
+    paired = paired_vs_reference(entries, all_preds, sample_subsets(dataset, split, first))
+    if paired:
+        results["paired_vs_constant_velocity"] = paired
     with claim_folder(target, REPORT_FOLDER) as claim:
         refuse_foreign(target, REPORT_FOLDER)
         tmp = temp_path(target / "staging")
@@ -271,7 +276,7 @@ def write_report(
             curves = _copy_curves(tmp, entries)
             safe = json_safe(results)
             (tmp / "results.json").write_text(json.dumps(safe, indent=2, allow_nan=False) + "\n")
-            markdown = results_markdown(results)
+            markdown = results_markdown(results) + paired_markdown(paired)
             (tmp / "results.md").write_text(markdown)
             (tmp / "index.html").write_text(report_html(safe, markdown, curves=curves))
             _replace_report(claim, tmp)

@@ -139,7 +139,18 @@ def results_markdown(results: Mapping[str, Any]) -> str:
         ]
     if "held_out" in subsets:
         parts += [generalisation_markdown(models, subsets), ""]
-    for grouping in BREAKDOWN_COLUMNS:
+    if "moving_not_truncated" in subsets:
+        parts += [
+            f"## Moving samples whose LRA the map never cut ({subsets['moving_not_truncated']})",
+            "",
+            "Imported real data: moving samples whose legally reachable area never ran into the "
+            "edge of the (cropped) map in their history.",
+            "",
+            markdown_table(models, "moving_not_truncated"),
+            "",
+        ]
+    groupings = [g for g in models[0]["breakdown"] if g not in BREAKDOWN_COLUMNS]
+    for grouping in (*BREAKDOWN_COLUMNS, *groupings):
         parts += [f"## 6 s ADE (m) by {grouping}", "", _breakdown_table(models, grouping), ""]
     parts += [
         "## Paper's Table I, for reference",

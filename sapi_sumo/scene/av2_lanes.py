@@ -97,8 +97,8 @@ def read_av2_map(path: str | Path) -> LaneGraph:
     return _read_cached(str(resolved), stat.st_mtime_ns, stat.st_size)
 
 
-@lru_cache(maxsize=16)
-def _read_cached(path: str, mtime_ns: int, size: int) -> LaneGraph:
+def _segments(path: str | Path) -> dict[str, Any]:
+    """The lane_segments table of a map file, every segment with the keys the graph needs."""
     try:
         doc = json.loads(Path(path).read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -106,11 +106,24 @@ def _read_cached(path: str, mtime_ns: int, size: int) -> LaneGraph:
     segments = doc.get("lane_segments") if isinstance(doc, dict) else None
     if not isinstance(segments, dict):
         raise ConfigError(f"{path}: not an Argoverse 2 map (no lane_segments)")
-    parsed = {}
+    if not segments:
+        raise ConfigError(f"{path}: the map has no lane segments")
     for key, seg in segments.items():
         missing = [k for k in REQUIRED_KEYS if not isinstance(seg, dict) or k not in seg]
         if missing:
             raise ConfigError(f"{path}: lane segment {key}: missing {', '.join(missing)}")
+    return segments
+
+
+def check_av2_map(path: str | Path) -> None:
+    """A quick check of a map file (JSON, lane segments, their keys), without building it."""
+    _segments(path)
+
+
+@lru_cache(maxsize=16)
+def _read_cached(path: str, mtime_ns: int, size: int) -> LaneGraph:
+    parsed = {}
+    for key, seg in _segments(path).items():
         try:
             geometry = _geometry(seg["left_lane_boundary"], seg["right_lane_boundary"])
         except (KeyError, TypeError, ValueError) as exc:
@@ -366,6 +379,7 @@ def _edges(lanes: dict[str, Lane], node_of: dict[str, str]) -> dict[str, Edge]:
 
 __all__ = [
     "ALLOWED_BY_LANE_TYPE",
+    "check_av2_map",
     "JUNCTION_LINK_M",
     "ROAD_CLASSES",
     "may_cross",

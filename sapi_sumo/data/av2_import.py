@@ -1,0 +1,260 @@
+"""`sapi-sumo import-av2`: Argoverse 2 scenarios or sensor logs -> a dataset folder.
+
+    manifest = import_av2("~/av2/motion-forecasting/val", "data/av2-val", ImportOptions())
+
+The folder has the layout of a `dataset` folder (builder.DATASET_FOLDER: claimed, locked,
+atomic files), so train, eval, table, dataset-stats, whatif and export-av2 read it unchanged:
+- `DATA/tracks/<run_id>/`: the run folder of each scenario or log (data/av2_runs.py);
+- `DATA/<split>/<run_id>.parquet`: its samples (data/av2_samples.py), the schema of
+  data/schema.py plus the optional FLAG_COLUMNS; the shard's metadata key `sapi_sumo.av2`
+  holds what was skipped and the flag counts, so a restarted import rebuilds its entry;
+- `DATA/config.json`: the profile's `[dataset]` table (of which the raster geometry,
+  rows_per_group and max_distance_to_junction_m are used; lra is always "static") and the
+  import's options;
+- `DATA/manifest.json`: build_manifest's structure plus `source` (kind "av2", format, the
+  input path, every scenario / log id, every option, the sizes used, the time grid, "no
+  light states") and `skipped` / `flags` (totals), written last.
+
+Every input is found and checked (file names, footers, columns, map JSON) before the folder
+is touched. A run already imported by the same config is kept (a killed import continues);
+another config is refused unless `overwrite`, which deletes only what this tool wrote.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pyarrow.parquet as pq
+
+from sapi_sumo.config import ConfigError, replace, to_dict
+from sapi_sumo.data.av2_recording import (
+    AV_LENGTH_M,
+    AV_WIDTH_M,
+    SCENARIO_SIZES_M,
+    SCENARIO_TICK_OFFSET,
+    SPEED_WINDOW_S,
+    read_recording,
+)
+from sapi_sumo.data.av2_runs import DENSITY, SEED, write_run
+from sapi_sumo.data.av2_samples import PARKED_MAX_M, TARGETS, av2_samples
+from sapi_sumo.data.av2_source import SCENARIO, SourceItem, check_source, find_sources
+from sapi_sumo.data.builder import DATASET_FOLDER
+from sapi_sumo.data.config import DatasetConfig
+from sapi_sumo.data.manifest import build_manifest
+from sapi_sumo.data.schema import FLAG_COLUMNS
+from sapi_sumo.data.shards import write_shard
+from sapi_sumo.io import atomic_write_json, claim_folder, read_json, sha256_of
+from sapi_sumo.parallel import check_workers, run_tasks
+from sapi_sumo.progress import progress
+from sapi_sumo.scene.av2_lanes import check_av2_map
+from sapi_sumo.scene.maps import read_map
+
+log = logging.getLogger(__name__)
+META_KEY = b"sapi_sumo.av2"
+SAMPLE_STEP_S = 0.4
+
+
+@dataclass(frozen=True)
+class ImportOptions:
+    """What `import-av2` takes besides its folders (all recorded in the manifest)."""
+
+    targets: str = "focal"  # scenarios: focal | scored | full
+    stride_s: float = 0.8  # sensor logs: between window starts, a multiple of 0.4 s
+    split: str = ""  # "" = from the folders (train / val / test, else test)
+    profile: str = "default"  # whose [dataset] raster geometry the samples use
+
+    def __post_init__(self) -> None:
+        if self.targets not in TARGETS:
+            raise ConfigError(f"--targets: {self.targets!r} is not one of {', '.join(TARGETS)}")
+        steps = self.stride_s / SAMPLE_STEP_S
+        if self.stride_s <= 0 or abs(steps - round(steps)) > 1e-6:
+            raise ConfigError(f"--stride-s: {self.stride_s} must be a positive multiple of 0.4")
+
+    @property
+    def stride_ticks(self) -> int:
+        return int(round(self.stride_s / 0.1))
+
+
+@dataclass(frozen=True)
+class _Task:
+    item: SourceItem
+    root: Path
+    config: DatasetConfig
+    options: ImportOptions
+
+    @property
+    def shard_path(self) -> Path:
+        return self.root / self.item.split / f"{self.item.run_id}.parquet"
+
+    @property
+    def run_dir(self) -> Path:
+        return self.root / "tracks" / self.item.run_id
+
+
+def import_config(config: DatasetConfig) -> DatasetConfig:
+    """The dataset config an import uses: the profile's, with the static LRA (AV2 maps hold
+    no light states)."""
+    return replace(config, lra="static")
+
+
+def import_av2(
+    av2_dir: str | Path,
+    data_dir: str | Path,
+    options: ImportOptions,
+    config: DatasetConfig | None = None,
+    *,
+    overwrite: bool = False,
+    workers: int | None = 1,
+    name: str | None = None,
+) -> dict[str, Any]:
+    """Import everything under `av2_dir` into `data_dir` (module docstring); the manifest."""
+    root, source = Path(data_dir), Path(av2_dir)
+    config = import_config(config or DatasetConfig())
+    workers = check_workers(workers)
+    items = find_sources(source, options.split)
+    for item in progress(items, "check AV2 input", unit="file", leave=False):
+        check_source(item)
+        check_av2_map(item.map_file)
+    if root.resolve().is_relative_to(source.resolve()):
+        raise ConfigError(f"{root}: inside the AV2 folder {source}; choose a folder outside it")
+    resolved = {
+        "dataset": to_dict(config),
+        "import_av2": to_dict(options),
+        "profile": options.profile,
+    }
+    with claim_folder(root, DATASET_FOLDER, scratch=("config.json",)) as claim:
+        _pin(claim, resolved, overwrite)
+        tasks = [_Task(item, root, config, options) for item in items]
+        entries = []
+        bar = progress(total=len(tasks), desc="import-av2", unit="run")
+        try:
+            for _, entry in run_tasks(import_run, tasks, workers):
+                entries.append(entry)
+                bar.update(1)
+        finally:
+            bar.close()
+        manifest = build_manifest(name or root.name, config, resolved, entries, "none (imported)")
+        manifest.update(_source(source, items, options, entries))
+        kinds: Counter = Counter()
+        for entry in entries:
+            kinds.update(entry["junction_kinds"])
+        manifest["counts"]["junction_kind"] = dict(sorted(kinds.items()))
+        atomic_write_json(root / "manifest.json", manifest)
+    log.info(
+        "import-av2 %s: %s samples from %d runs", root, manifest["counts"]["total"], len(items)
+    )
+    return manifest
+
+
+def _pin(claim, resolved: dict, overwrite: bool) -> None:
+    """config.json pins the import's config; another one is refused unless `overwrite`."""
+    path = claim.path / "config.json"
+    previous = read_json(path)
+    wanted = json.loads(json.dumps(resolved))
+    if previous == wanted:
+        return
+    has_results = any(claim.path.glob("*/*.parquet")) or (claim.path / "tracks").is_dir()
+    if has_results or (claim.path / "manifest.json").exists():
+        if not overwrite:
+            raise ConfigError(
+                f"{path}: {claim.path} holds a dataset made with another config; use another "
+                "--data folder, or --overwrite to replace it"
+            )
+        claim.clear()
+    atomic_write_json(path, resolved)
+
+
+def import_run(task: _Task) -> dict[str, Any]:
+    """One scenario or log: its run folder and shard (kept when both are there); its entry."""
+    if not (task.shard_path.is_file() and (task.run_dir / "run.json").is_file()):
+        recording = read_recording(task.item)
+        write_run(recording, read_map(task.item.map_file), task.run_dir)
+        table, skipped = av2_samples(
+            task.run_dir, task.config, task.options.targets, task.options.stride_ticks
+        )
+        flags = {k: int(sum(table.column(k).to_pylist())) for k in FLAG_COLUMNS}
+        meta = {**(table.schema.metadata or {}),
+                META_KEY: json.dumps({"skipped": skipped, "flags": flags}, sort_keys=True).encode()}  # fmt: skip
+        write_shard(
+            task.shard_path, table.replace_schema_metadata(meta), task.config.rows_per_group
+        )
+    return shard_entry(task)
+
+
+def shard_entry(task: _Task) -> dict[str, Any]:
+    """The manifest entry of an imported shard (the keys of shards.shard_entry, plus the
+    shard's flag counts and skipped windows)."""
+    path = task.shard_path
+    try:
+        meta = pq.read_metadata(path)
+        labels = pq.read_table(path, columns=["movement", "lane_change_future", "stops_future",
+                                               "junction_kind", "control"])  # fmt: skip
+        extra = json.loads((meta.schema.to_arrow_schema().metadata or {})[META_KEY])
+    except Exception as exc:
+        raise ConfigError(f"{path}: corrupt or truncated shard ({exc})") from None
+    kinds = Counter(labels["junction_kind"].to_pylist())
+    return {
+        "path": str(path.relative_to(task.root)),
+        "split": task.item.split,
+        "run_id": task.item.run_id,
+        "scenario": f"av2_{task.item.format}",
+        "density": DENSITY,
+        "seed": SEED,
+        "rows": meta.num_rows,
+        "bytes": path.stat().st_size,
+        "sha256": sha256_of(path),
+        "junction_kind": kinds.most_common(1)[0][0] if kinds else "",
+        "junction_kinds": dict(sorted(kinds.items())),  # per sample (the manifest counts these)
+        "control": "unknown",
+        "movement": dict(sorted(Counter(labels["movement"].to_pylist()).items())),
+        "lane_change_future": int(sum(labels["lane_change_future"].to_pylist())),
+        "stops_future": int(sum(labels["stops_future"].to_pylist())),
+        "flags": extra["flags"],
+        "skipped": extra["skipped"],
+    }
+
+
+def _source(source: Path, items: list[SourceItem], options: ImportOptions, entries) -> dict:
+    fmt = items[0].format
+    skipped: Counter = Counter()
+    flags: Counter = Counter()
+    for entry in entries:
+        skipped.update(entry["skipped"])
+        flags.update(entry["flags"])
+    scenario = fmt == SCENARIO
+    return {
+        "source": {
+            "kind": "av2",
+            "format": fmt,
+            "path": str(source),
+            "ids": {
+                split: [i.run_id for i in items if i.split == split]
+                for split in sorted({i.split for i in items})
+            },  # fmt: skip
+            "options": to_dict(options),
+            "time_grid": (
+                f"timestep + {SCENARIO_TICK_OFFSET} ticks of 0.1 s"
+                if scenario
+                else "the k-th annotation timestamp is tick k (0.1 s)"
+            ),
+            "sizes_m": (
+                {k: list(v) for k, v in SCENARIO_SIZES_M.items()}
+                if scenario
+                else "from the annotations"
+            ),
+            "av_size_m": [AV_LENGTH_M, AV_WIDTH_M],
+            "speed_window_s": None if scenario else SPEED_WINDOW_S,
+            "parked_max_m": PARKED_MAX_M,
+            "light_states": "none (AV2 has none): channel 0 is the static LRA",
+        },
+        "skipped": dict(sorted(skipped.items())),
+        "flags": dict(sorted(flags.items())),
+    }
+
+
+__all__ = ["ImportOptions", "import_av2", "import_config", "import_run", "shard_entry"]
