@@ -168,3 +168,16 @@ def test_bad_options_are_one_line(tmp_path, capsys, args, problem):
     out = tmp_path / "out"
     assert cli(["import-av2", "--av2", str(SCENARIO_DIR), "--data", str(out), *args]) == 2
     assert problem in capsys.readouterr().err and not out.exists()
+
+
+def test_targets_of_a_scenario(tmp_path):
+    """focal: AV2's focal track; scored: and its SCORED_TRACKs; full: every vehicle recorded
+    at all 110 timesteps (kept or skipped, each target is counted)."""
+    looked_at = {}
+    for targets in ("focal", "scored", "full"):
+        out = tmp_path / targets
+        assert cli(["import-av2", "--av2", str(SCENARIO_DIR), "--data", str(out), "--targets",
+                    targets, "--profile", "tiny"]) == 0  # fmt: skip
+        manifest = open_dataset(out).manifest
+        looked_at[targets] = manifest["counts"]["total"] + sum(manifest["skipped"].values())
+    assert looked_at == {"focal": 1, "scored": 2, "full": 6}

@@ -173,9 +173,11 @@ def import_run(task: _Task) -> dict[str, Any]:
     """One scenario or log: its run folder and shard (kept when both are there); its entry."""
     if not (task.shard_path.is_file() and (task.run_dir / "run.json").is_file()):
         recording = read_recording(task.item)
-        write_run(recording, read_map(task.item.map_file), task.run_dir)
+        graph = read_map(task.item.map_file)  # the run folder's copy holds the same bytes
+        write_run(recording, graph, task.run_dir)
+        options = task.options
         table, skipped = av2_samples(
-            task.run_dir, task.config, task.options.targets, task.options.stride_ticks
+            task.run_dir, task.config, options.targets, options.stride_ticks, graph
         )
         flags = {k: int(sum(table.column(k).to_pylist())) for k in FLAG_COLUMNS}
         meta = {**(table.schema.metadata or {}),

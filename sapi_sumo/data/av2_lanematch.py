@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sapi_sumo.scene.lanegraph import boundary_geometry
+from sapi_sumo.scene.lane_boundaries import boundary_geometry
 from sapi_sumo.sumo.netreader import Lane, LaneGraph
 
 MAX_HEADING_RAD = math.pi / 2

@@ -129,12 +129,17 @@ def _windows(meta: dict, cols: dict, by_track: dict, targets: str, stride_ticks:
 
 
 def av2_samples(
-    run_dir: Path, config: DatasetConfig, targets: str = "focal", stride_ticks: int = 8
+    run_dir: Path,
+    config: DatasetConfig,
+    targets: str = "focal",
+    stride_ticks: int = 8,
+    graph: LaneGraph | None = None,
 ) -> tuple[pa.Table, dict[str, int]]:
-    """The samples of one imported run (module docstring) and what was skipped, by reason."""
+    """The samples of one imported run (module docstring) and what was skipped, by reason.
+    graph: the run's map when the caller has it already (else read from the run folder)."""
     run = read_run(run_dir, step_s=TICK_S)
     meta, cols = run.meta, dict(run.columns)
-    graph = read_map(run.network_file)
+    graph = graph or read_map(run.network_file)
     cols["tick"] = np.rint(cols["time_s"] / TICK_S).astype(np.int64)
     order = np.lexsort((cols["tick"], cols["vehicle_id"]))
     by_track: dict[str, tuple[np.ndarray, np.ndarray]] = {}
