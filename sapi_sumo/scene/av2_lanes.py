@@ -12,7 +12,7 @@ The rules, one per LaneGraph field (coordinates: the map's city frame, metres, z
   pairs (the map's optional `centerline` is not used: one rule for every map), length_m its
   geometric length (lane positions are metres along it), width_m the mean distance between
   the boundaries across the centre. The lane strip of the LRA raster follows the boundaries
-  (`Lane.left_boundary_xy_m`, lanegraph.boundary_polygon). A segment without two distinct
+  (`Lane.left_boundary_xy_m`, scene/lane_boundaries.py). A segment without two distinct
   points on each boundary is left out.
 - is_internal = `is_intersection`. allowed by lane_type: VEHICLE = every road class
   (ROAD_CLASSES), BUS = bus and coach, BIKE = bicycle; any other type none.
