@@ -19,6 +19,9 @@ MODELS   ?=
 RUN      ?= runs/$(MODEL)-$(PROFILE)
 RUNS     ?= runs/*
 REPORT   ?=
+# A reference dataset of real tracks (an AV2 import): `make realism`, and `make eval` adds the
+# data's realism against it to the report.
+REF      ?=
 WORKERS  ?=
 FAMILY   ?=
 COUNT    ?= 10
@@ -38,7 +41,7 @@ overwrite_arg = $(if $(OVERWRITE),--overwrite)
 backend_arg   = $(if $(BACKEND),--backend $(BACKEND))
 train_launch  = $(if $(NPROC),$(PY) -m torch.distributed.run --standalone --nproc_per_node=$(NPROC),$(PY))
 
-.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval table export-av2 demo test lint bench gpu-check clean
+.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval realism table export-av2 demo test lint bench gpu-check clean
 
 setup: $(VENV)/.installed
 
@@ -72,7 +75,11 @@ train-all: setup
 	$(PY) -m sapi_sumo train-all --profile $(PROFILE) --data $(DATA)
 
 eval: setup
-	$(PY) -m sapi_sumo eval --data $(DATA) --runs '$(RUNS)' $(if $(REPORT),--report $(REPORT)) $(overwrite_arg)
+	$(PY) -m sapi_sumo eval --data $(DATA) --runs '$(RUNS)' $(if $(REPORT),--report $(REPORT)) $(if $(REF),--reference $(REF)) $(overwrite_arg)
+
+# How real is DATA's driving: its tracks against REF's (docs/realism.md).
+realism: setup
+	$(PY) -m sapi_sumo realism --data $(DATA) --reference $(REF) $(if $(REPORT),--report $(REPORT)) $(overwrite_arg)
 
 # A dataset recorded every 0.1 s as Argoverse 2 scenarios (README, "Argoverse 2 export").
 export-av2: setup

@@ -35,6 +35,7 @@ COMMANDS = {
     "train-all": "train_all",
     "model-summary": "model_summary",
     "eval": "evaluate",
+    "realism": "realism",
     "table": "table",
     "export": "export",
     "export-av2": "export_av2",

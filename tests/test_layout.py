@@ -119,6 +119,7 @@ def test_every_command_resolves_to_its_module(name):
         + (["--data", "d", "--out", "o"] if name == "export-av2" else [])
         + (["--run", "r"] if name == "export" else [])
         + (["--run", "r", "--data", "d", "--sample", "s"] if name == "whatif" else [])
+        + (["--data", "d", "--reference", "r"] if name == "realism" else [])
     )
     assert args.command == name
 

@@ -21,6 +21,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--overwrite", action="store_true", help="replace a report folder this tool wrote"
     )
+    p.add_argument(
+        "--reference",
+        type=Path,
+        default=None,
+        help="a dataset (or run folders) of real tracks: adds the data's realism against it "
+        "to the report (its realism/ folder and a section of index.html)",
+    )
 
 
 def expand_runs(patterns: Sequence[str | Path]) -> list[Path]:
@@ -58,8 +65,17 @@ def run(args: argparse.Namespace) -> int:
     dataset = open_dataset(args.data)
     report = args.report or Path("reports") / dataset.name
     results = write_report(
-        runs, args.data, report, split=args.split, device=args.device, overwrite=args.overwrite
+        runs,
+        args.data,
+        report,
+        split=args.split,
+        device=args.device,
+        overwrite=args.overwrite,
+        reference=args.reference,
     )
     print(results["markdown_table"])
+    if "realism" in results:
+        realism = results["realism"]
+        print(f"realism against {realism['reference']}: {realism['score']:.3f} (report realism/)")
     print(f"report: {report}  (open {report / 'index.html'} in a browser)")
     return 0

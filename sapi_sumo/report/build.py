@@ -15,6 +15,9 @@ midway leaves the old report untouched; an existing report is replaced only with
     render_<kind>.gif         the same sample step by step: history, then prediction and truth
     curves_<label>.png        each run's training curves (its run folder's curves.png)
     index.html                all of the above on one page that opens from disk (report/html.py)
+    realism/                  with a `reference` (`make eval REF=...`): the dataset's
+                              realism against it (report/realism_report.py), a section of
+                              index.html
 """
 
 from __future__ import annotations
@@ -75,6 +78,9 @@ REPORT_FOLDER = FolderKind(
         "curves_*.png",
         "index.html",
         "predictions/*.npz",
+        "realism/results.json",
+        "realism/results.md",
+        "realism/hist_*.png",
     ),
     _is_legacy_report,
 )
@@ -195,7 +201,7 @@ def _copy_curves(folder: Path, entries: Sequence[Mapping[str, Any]]) -> dict[str
     return copied
 
 
-def _replace_report(claim: FolderClaim, staging: Path) -> None:
+def replace_report(claim: FolderClaim, staging: Path) -> None:
     """Swap the staged report in: delete the old report's files, rename the new ones in."""
     target = claim.path
     for entry in sorted(target.iterdir()):
@@ -220,8 +226,10 @@ def write_report(
     batch_size: int = 256,
     renders: bool = True,
     overwrite: bool = False,
+    reference: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Evaluate every run folder on `split` of `data_dir`; write `report_dir` (module doc).
+    """Evaluate every run folder on `split` of `data_dir`; write `report_dir` (module doc);
+    with `reference` (a dataset or run folders), also the dataset's realism against it.
 
     Returns:
         The content of results.json (models sorted like the paper's table), plus
@@ -238,6 +246,11 @@ def write_report(
             raise ConfigError(
                 f"{target}: a report is already there; pass --overwrite to replace it"
             )
+    realism = None
+    if reference is not None:
+        from sapi_sumo.report.realism_report import compare_sources
+
+        realism = compare_sources({dataset.name: dataset.root}, reference)
     results, all_preds = evaluate_runs(run_dirs, dataset, split, device, batch_size=batch_size)
     results.update(paper_table_i=PAPER_TABLE_I, renders={})
     entries = results["models"]
@@ -269,12 +282,24 @@ def write_report(
                 )
                 results["renders"] = _write_renders(tmp, dataset, split, best, preds, cv_pred)
             curves = _copy_curves(tmp, entries)
+            page = None
+            if realism is not None:
+                from sapi_sumo.report.realism_report import write_realism_files
+
+                figures = write_realism_files(tmp / "realism", realism)
+                page = ((tmp / "realism" / "results.md").read_text(), figures)
+                results["realism"] = {
+                    "reference": realism["reference"]["name"],
+                    "score": realism["datasets"][dataset.name]["score"],
+                    "folder": "realism",
+                }
             safe = json_safe(results)
             (tmp / "results.json").write_text(json.dumps(safe, indent=2, allow_nan=False) + "\n")
             markdown = results_markdown(results)
             (tmp / "results.md").write_text(markdown)
-            (tmp / "index.html").write_text(report_html(safe, markdown, curves=curves))
-            _replace_report(claim, tmp)
+            html_page = report_html(safe, markdown, curves=curves, realism=page)
+            (tmp / "index.html").write_text(html_page)
+            replace_report(claim, tmp)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
@@ -282,4 +307,4 @@ def write_report(
     return {**safe, "report_dir": str(target), "markdown_table": markdown_table(entries)}
 
 
-__all__ = ["REPORT_FOLDER", "error_vs_step_chart", "write_report"]
+__all__ = ["REPORT_FOLDER", "error_vs_step_chart", "replace_report", "write_report"]

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import html
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 from urllib.parse import quote
 
@@ -103,7 +103,11 @@ def _figure(src: str, caption: str, alt: str) -> str:
 
 
 def report_html(
-    results: Mapping[str, Any], markdown_text: str, *, curves: Mapping[str, str]
+    results: Mapping[str, Any],
+    markdown_text: str,
+    *,
+    curves: Mapping[str, str],
+    realism: tuple[str, Sequence[str]] | None = None,
 ) -> str:
     """The whole index.html.
 
@@ -111,6 +115,8 @@ def report_html(
         results: the content of results.json (its "renders": kind -> file, animation, ...).
         markdown_text: results.md.
         curves: run label -> file name of its training curves in the report folder.
+        realism: (its results.md, its figure files) of a realism comparison written into
+            the folder's `realism/` (`make eval REF=...`), shown as the last section.
     """
     ds = results["dataset"]
     title = f"sapi-sumo report: {ds['name']} ({results['split']} split)"
@@ -145,8 +151,27 @@ def report_html(
         parts.append("<h2>Training curves</h2>")
         for label, file in curves.items():
             parts.append(_figure(file, f"run `{label}`", f"curves {label}"))
+    if realism is not None:
+        parts.append(realism_section_html(realism[0], realism[1], folder="realism/"))
     parts.append("</body></html>")
     return "\n".join(parts) + "\n"
 
 
-__all__ = ["markdown_to_html", "report_html"]
+def realism_section_html(
+    markdown_text: str, figures: Sequence[str], *, folder: str = "", standalone: bool = False
+) -> str:
+    """A realism comparison's results.md and histogram figures (files under `folder`), as a
+    section of a page (headings one level down) or, `standalone`, a whole page."""
+    lines = markdown_text.splitlines()
+    if not standalone:
+        lines = ["#" + line if line.startswith("#") else line for line in lines]
+    figure_html = [_figure(folder + file, f"`{file}`: reference dashed", file) for file in figures]
+    body = [markdown_to_html("\n".join(lines)), "<h3>Histograms</h3>", *figure_html]
+    if not standalone:
+        return "\n".join(body)
+    title = html.escape(lines[0].lstrip("# ") if lines else "realism")
+    head = f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>{title}</title>'
+    return f"{head}<style>{_STYLE}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n"
+
+
+__all__ = ["markdown_to_html", "realism_section_html", "report_html"]

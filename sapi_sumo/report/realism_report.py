@@ -1,0 +1,233 @@
+"""The realism report folder: datasets against a reference, as JSON, Markdown, PNGs and HTML.
+
+    results = write_realism_report({"default": "data/default"}, "data/av2-miami", "reports/r")
+
+Folder (staged and renamed into place like the eval report; an existing one is replaced only
+with `overwrite`, and never a folder holding anything sapi-sumo did not write):
+    results.json          per dataset: realism.compare's results (scores, W1, histograms)
+    results.md            the headline table (a column per dataset), per-feature and
+                          per-zone tables, the counts
+    hist_<feature>.png    the feature's histograms overlaid (reference and every dataset),
+                          all values and by zone (approach, inside, exit)
+    index.html            all of it on one page (report/html.py)
+
+`write_realism_files(folder, results)` writes the same files into a folder being staged (the
+eval report's `realism/` with `make eval REF=...`).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sapi_sumo.config import ConfigError
+from sapi_sumo.io import FolderKind, check_writable_folder, claim_folder, refuse_foreign, temp_path
+from sapi_sumo.progress import progress
+from sapi_sumo.report.build import replace_report
+from sapi_sumo.report.html import realism_section_html
+from sapi_sumo.report.realism import Source, features_of, pick_step_s
+from sapi_sumo.report.realism import compare as compare_features
+from sapi_sumo.report.realism_spec import FEATURES, GROUPS, SPECS
+from sapi_sumo.report.tables import json_safe
+from sapi_sumo.viz.charts import line_chart
+from sapi_sumo.viz.grid import image_grid, save_png
+
+log = logging.getLogger(__name__)
+REALISM_FOLDER = FolderKind(
+    "realism report", ("results.json", "results.md", "hist_*.png", "index.html")
+)
+ZONE_PANELS = ("all", "approach", "inside", "exit")
+
+
+def compare_sources(
+    datasets: Mapping[str, Source], reference: Source, step_s: float | None = None
+) -> dict[str, Any]:
+    """Every dataset (label -> source) against `reference`, at the finest common period."""
+    if not datasets:
+        raise ConfigError("no dataset to compare")
+    step = step_s
+    if step is None:
+        step = min(pick_step_s(source, reference) for source in datasets.values())
+    ref = features_of(reference, step)
+    compared = {}
+    for label, source in progress(datasets.items(), "realism", unit="dataset", leave=False):
+        compared[label] = compare_features(features_of(source, step), ref)
+    return {
+        "step_s": step,
+        "reference": {"name": _name(reference), "runs": len(ref.sources), "counts": ref.counts},
+        "datasets": compared,
+    }
+
+
+def _name(source: Source) -> str:
+    if isinstance(source, (str, Path)):
+        return Path(str(source).rstrip("/*")).name or str(source)
+    return "reference"
+
+
+def _fmt(value: float, digits: int = 2) -> str:
+    return "n/a" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
+
+
+def realism_markdown(results: Mapping[str, Any]) -> str:
+    """results.md of a realism comparison."""
+    datasets, ref_name = results["datasets"], results["reference"]["name"]
+    labels = list(datasets)
+    first = next(iter(datasets.values()))
+    lines = [
+        f"# Realism against `{ref_name}`",
+        "",
+        f"Compared at {results['step_s']} s per step. The realism score is the weighted mean "
+        "of the per-feature likelihood scores (1 = distributed like the reference); "
+        "docs/realism.md defines every feature, bin, smoothing and weight.",
+        "",
+        "## Headline",
+        "",
+        "| measure | "
+        + " | ".join([f"`{ref_name}` (reference)", *(f"`{x}`" for x in labels)])
+        + " |",
+        "|---|" + "---:|" * (len(labels) + 1),
+        "| realism score | 1.000 | "
+        + " | ".join(_fmt(d["score"], 3) for d in datasets.values())
+        + " |",
+    ]
+    for family in ("kinematic", "interaction", "map", "scene"):
+        cells = " | ".join(_fmt(d["family_scores"][family], 3) for d in datasets.values())
+        lines.append(f"| {family} score | 1.000 | {cells} |")
+    for measure, value in first["headline"]["reference"].items():
+        cells = " | ".join(_fmt(d["headline"]["data"][measure]) for d in datasets.values())
+        lines.append(f"| {measure} | {_fmt(value)} | {cells} |")
+    for label, entry in datasets.items():
+        lines += ["", f"## Per feature: `{label}`", ""]
+        lines += [
+            "| feature | family | weight | score | W1 | W1 / IQR | reference p50 / p90 | "
+            "data p50 / p90 |",
+            "|---|---|---:|---:|---:|---:|---:|---:|",
+        ]
+        for name, feature in entry["features"].items():
+            group = feature["groups"].get("all")
+            if group is None:
+                weight = f"{feature['weight']:.2f}"
+                lines.append(f"| `{name}` | {feature['family']} | {weight} | too few | | | | |")
+                continue
+            ref_q, data_q = group["reference_p10_p50_p90_p99"], group["data_p10_p50_p90_p99"]
+            lines.append(
+                f"| `{name}` ({feature['unit']}) | {feature['family']} | {feature['weight']:.2f} "
+                f"| {_fmt(group['score'], 3)} | {_fmt(group['w1'], 3)} | "
+                f"{_fmt(group['w1_iqr'])} | {_fmt(ref_q[1])} / {_fmt(ref_q[2])} | "
+                f"{_fmt(data_q[1])} / {_fmt(data_q[2])} |"
+            )
+        lines += ["", f"### By zone and movement: `{label}` (score / W1 over IQR)", ""]
+        lines += ["| feature | " + " | ".join(GROUPS) + " |", "|---|" + "---:|" * len(GROUPS)]
+        for name, feature in entry["features"].items():
+            row = []
+            for group in GROUPS:
+                g = feature["groups"].get(group)
+                row.append(f"{_fmt(g['score'])} / {_fmt(g['w1_iqr'])}" if g else "")
+            lines.append(f"| `{name}` | " + " | ".join(row) + " |")
+    lines += ["", "## Counts", ""]
+    lines += [
+        "| count | reference | " + " | ".join(labels) + " |",
+        "|---|" + "---:|" * (len(labels) + 1),
+    ]
+    for key, value in results["reference"]["counts"].items():
+        cells = " | ".join(str(d["counts"]["data"][key]) for d in datasets.values())
+        lines.append(f"| {key.replace('_', ' ')} | {value} | {cells} |")
+    return "\n".join(lines) + "\n"
+
+
+def _steps(counts: list[int], lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+    """A histogram's share per bin as a step line: (2B,) x and y."""
+    edges = np.linspace(lo, hi, len(counts) + 1)
+    share = np.asarray(counts, np.float64) / max(sum(counts), 1)
+    return np.repeat(edges, 2)[1:-1], np.repeat(share, 2)
+
+
+def histogram_figure(results: Mapping[str, Any], name: str) -> np.ndarray:
+    """One feature's overlaid histograms: a panel per zone (ZONE_PANELS) with data."""
+    spec = SPECS[name]
+    panels: list[np.ndarray] = []
+    for zone in ZONE_PANELS:
+        series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        for label, entry in results["datasets"].items():
+            group = entry["features"][name]["groups"].get(zone)
+            if group is None:
+                continue
+            if not series:
+                series["reference"] = _steps(group["reference_counts"], spec.lo, spec.hi)
+            series[label] = _steps(group["data_counts"], spec.lo, spec.hi)
+        if series:
+            title, unit = f"{name}: {zone}", spec.unit
+            chart = line_chart(
+                series, title=title, x_label=unit, y_label="share of values", width=560,
+                height=360, markers=False, dashed={"reference"},
+            )  # fmt: skip
+            panels.append(chart)
+    if not panels:
+        panels = [line_chart({}, title=f"{name}: too few values", x_label="", y_label="")]
+    return image_grid(panels, cols=2)
+
+
+def write_realism_files(folder: Path, results: Mapping[str, Any]) -> list[str]:
+    """results.json, results.md and the hist PNGs into `folder`; returns the PNG names."""
+    folder.mkdir(parents=True, exist_ok=True)
+    safe = json_safe(results)
+    (folder / "results.json").write_text(json.dumps(safe, indent=2, allow_nan=False) + "\n")
+    (folder / "results.md").write_text(realism_markdown(results))
+    figures = []
+    for spec in progress(FEATURES, "realism figures", leave=False):
+        file = f"hist_{spec.name}.png"
+        save_png(folder / file, histogram_figure(results, spec.name))
+        figures.append(file)
+    return figures
+
+
+def write_realism_report(
+    datasets: Mapping[str, Source],
+    reference: Source,
+    report_dir: str | Path,
+    *,
+    step_s: float | None = None,
+    overwrite: bool = False,
+) -> dict[str, Any]:
+    """Compare, then write the realism report folder (module docstring); returns results."""
+    target = Path(report_dir)
+    check_writable_folder(target, REALISM_FOLDER)
+    if target.is_dir() and any(target.iterdir()):
+        refuse_foreign(target, REALISM_FOLDER)
+        if not overwrite:
+            raise ConfigError(
+                f"{target}: a report is already there; pass --overwrite to replace it"
+            )
+    results = compare_sources(datasets, reference, step_s)
+    with claim_folder(target, REALISM_FOLDER) as claim:
+        refuse_foreign(target, REALISM_FOLDER)
+        tmp = temp_path(target / "staging")
+        tmp.mkdir()
+        try:
+            figures = write_realism_files(tmp, results)
+            markdown = (tmp / "results.md").read_text()
+            page = realism_section_html(markdown, figures, standalone=True)
+            (tmp / "index.html").write_text(page)
+            replace_report(claim, tmp)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    log.info("realism report written to %s", target)
+    return results
+
+
+__all__ = [
+    "REALISM_FOLDER",
+    "compare_sources",
+    "histogram_figure",
+    "realism_markdown",
+    "write_realism_files",
+    "write_realism_report",
+]

@@ -1,0 +1,146 @@
+"""The realism score means something: its metrics, and real SUMO runs against each other.
+
+A dataset against itself scores the maximum with W1 = 0; a second seed of the same profile
+scores nearly as well; pose noise (what a perception system adds) moves jerk and yaw rate and
+leaves the scene features alone. The command and `eval --reference` write their reports.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+import pytest
+from scipy.stats import wasserstein_distance
+
+from sapi_sumo.cli import main
+from sapi_sumo.config import replace
+from sapi_sumo.data.plan import plan
+from sapi_sumo.io import foreign_entries
+from sapi_sumo.report.build import REPORT_FOLDER, write_report
+from sapi_sumo.report.realism import realism_score
+from sapi_sumo.report.realism_metrics import (
+    histogram,
+    likelihood_score,
+    w1_over_iqr,
+    wasserstein_1,
+)
+from sapi_sumo.report.realism_report import REALISM_FOLDER
+from sapi_sumo.report.realism_spec import FEATURES
+from sapi_sumo.sumo.runner import run_simulation
+from tests.conftest import TINY
+
+KINEMATIC_NOISE = ("jerk_mps3", "yaw_rate_radps")
+SCENE = ("parked", "car_length_m", "car_width_m", "density_veh_per_lane_km")
+
+
+def test_histogram_clips_values_into_the_end_bins():
+    counts = histogram(np.array([-5.0, 0.0, 0.49, 0.5, 9.99, 10.0, 42.0]), 0.0, 10.0, 20)
+    assert counts.tolist() == [3, 1] + [0] * 17 + [3]
+
+
+def test_likelihood_score_is_one_for_the_same_distribution_and_falls_with_distance():
+    rng = np.random.default_rng(0)
+    ref = histogram(rng.normal(5, 1, 5000), 0, 10, 40)
+    assert likelihood_score(ref, ref) == 1.0
+    assert likelihood_score(ref, 3 * ref) == 1.0  # sample size does not matter
+    near = likelihood_score(ref, histogram(rng.normal(5.3, 1, 5000), 0, 10, 40))
+    far = likelihood_score(ref, histogram(rng.normal(8, 1, 5000), 0, 10, 40))
+    assert 1.0 > near > 0.9 > 0.1 > far > 0.0
+
+
+def test_wasserstein_matches_scipy_and_a_shift():
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(0, 1, 700), rng.exponential(2, 300)
+    assert wasserstein_1(a, b) == pytest.approx(wasserstein_distance(a, b), rel=1e-9)
+    assert wasserstein_1(a, a + 0.7) == pytest.approx(0.7)
+    w1, over_iqr = w1_over_iqr(a + 0.7, a, -10, 10, 0.1)
+    assert over_iqr == pytest.approx(w1 / (np.percentile(a, 75) - np.percentile(a, 25)))
+    assert w1_over_iqr(np.ones(5), np.zeros(50), 0, 1, 0.5)[1] == pytest.approx(2.0)
+
+
+def test_the_weights_sum_to_one_and_bins_are_sane():
+    assert sum(f.weight for f in FEATURES) == pytest.approx(1.0)
+    assert all(f.hi > f.lo and f.n_bins >= 2 for f in FEATURES)
+
+
+@pytest.fixture(scope="module")
+def second_seed(tmp_path_factory) -> Path:
+    """The tiny test dataset's runs simulated again with dataset seed 2 (tracks only)."""
+    root = tmp_path_factory.mktemp("seed2")
+    for task in plan(replace(TINY, seed=2), root):
+        run_simulation(task.spec)
+    return root
+
+
+def _noisy_copy(source: Path, target: Path, sigma_m: float, sigma_rad: float) -> Path:
+    """Each run of `source` with Gaussian noise on the centre and the heading, seeded."""
+    rng = np.random.default_rng(7)
+    for run in sorted(source.glob("tracks/*/run.json")):
+        folder = target / "tracks" / run.parent.name
+        shutil.copytree(run.parent, folder)
+        table = pq.read_table(folder / "tracks.parquet")
+        for name, sigma in (("x_m", sigma_m), ("y_m", sigma_m), ("heading_rad", sigma_rad)):
+            noisy = pc.add(table[name], rng.normal(0, sigma, len(table)))
+            table = table.set_column(table.schema.get_field_index(name), name, noisy)
+        pq.write_table(table, folder / "tracks.parquet")
+    return target
+
+
+def test_a_dataset_against_itself_scores_the_maximum_with_w1_zero(tiny_dataset):
+    score, results = realism_score(tiny_dataset, tiny_dataset)
+    assert score == 1.0 and results["step_s"] == pytest.approx(0.4)
+    assert len(results["scored_features"]) == len(FEATURES)
+    for name, feature in results["features"].items():
+        for group, entry in feature["groups"].items():
+            assert entry["score"] == 1.0 and entry["w1"] == 0.0, (name, group)
+
+
+def test_a_second_seed_scores_nearly_the_same(tiny_dataset, second_seed):
+    score, results = realism_score(second_seed, tiny_dataset)
+    assert 0.9 < score < 1.0
+    assert results["family_scores"]["map"] > 0.95
+
+
+def test_pose_noise_moves_jerk_and_yaw_rate_not_the_scene(tiny_dataset, tmp_path):
+    noisy = _noisy_copy(tiny_dataset, tmp_path / "noisy", sigma_m=0.2, sigma_rad=0.02)
+    _, results = realism_score(noisy, tiny_dataset)
+    features = results["features"]
+    for name in KINEMATIC_NOISE:
+        assert features[name]["score"] < 0.5, name
+        assert features[name]["w1_iqr"] > 1.0, name
+    for name in SCENE:
+        assert features[name]["score"] > 0.97, name
+
+
+def test_the_command_writes_the_report_and_refuses_bad_input(tiny_dataset, tmp_path, capsys):
+    out = tmp_path / "realism"
+    tracks = tiny_dataset / "tracks"
+    args = ["--data", str(tiny_dataset), "--data", str(tracks / "t_priority-*")]
+    assert main(["realism", *args, "--reference", str(tiny_dataset), "--report", str(out)]) == 0
+    assert "tiny: score 1.000" in capsys.readouterr().out
+    assert foreign_entries(out, REALISM_FOLDER) == []
+    assert {f"hist_{f.name}.png" for f in FEATURES} <= {p.name for p in out.iterdir()}
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["datasets"]) == {"tiny", "t_priority"}
+    assert "<table>" in (out / "index.html").read_text()
+    again = ["realism", "--data", str(tiny_dataset), "--reference", str(tiny_dataset)]
+    assert main([*again, "--report", str(out)]) == 2  # a report is there: no --overwrite
+    assert main(["realism", "--data", str(tmp_path / "none"), "--reference", "x"]) == 2
+    assert "no run folder" in capsys.readouterr().err
+
+
+def test_eval_with_a_reference_adds_the_realism_section(runs, tiny_dataset, tmp_path):
+    out = tmp_path / "report"
+    results = write_report(
+        [runs["cv"]], tiny_dataset, out, device="cpu", renders=False, reference=tiny_dataset
+    )
+    assert results["realism"]["score"] == 1.0
+    assert foreign_entries(out, REPORT_FOLDER) == []
+    page = (out / "index.html").read_text()
+    assert "Realism against" in page and 'src="realism/hist_speed_mps.png"' in page
+    assert (out / "realism" / "hist_speed_mps.png").is_file()
