@@ -1,8 +1,10 @@
 """The realism score means something: its metrics, and real SUMO runs against each other.
 
 A dataset against itself scores the maximum with W1 = 0; a second seed of the same profile
-scores nearly as well; pose noise (what a perception system adds) moves jerk and yaw rate and
-leaves the scene features alone. The command and `eval --reference` write their reports.
+scores nearly as well; against the real Miami log (tests/data/av2) today's SUMO driving
+scores clearly worse on the realism issue's measures; pose noise (what a perception system
+adds) moves jerk and yaw rate and leaves the scene features alone. The command and
+`eval --reference` write their reports.
 """
 
 from __future__ import annotations
@@ -18,7 +20,10 @@ import pytest
 from scipy.stats import wasserstein_distance
 
 from sapi_sumo.cli import main
-from sapi_sumo.config import replace
+from sapi_sumo.config import REPO_ROOT, replace
+from sapi_sumo.data.av2_recording import read_recording
+from sapi_sumo.data.av2_runs import write_run
+from sapi_sumo.data.av2_source import find_sources
 from sapi_sumo.data.plan import plan
 from sapi_sumo.io import foreign_entries
 from sapi_sumo.report.build import REPORT_FOLDER, write_report
@@ -31,9 +36,19 @@ from sapi_sumo.report.realism_metrics import (
 )
 from sapi_sumo.report.realism_report import REALISM_FOLDER
 from sapi_sumo.report.realism_spec import FEATURES
+from sapi_sumo.scene.maps import read_map
 from sapi_sumo.sumo.runner import run_simulation
 from tests.conftest import TINY
 
+MIAMI = (
+    REPO_ROOT / "tests/data/av2/tests/unit/evaluation/scenario_mining/data"
+    / "3b3570b4-7b0b-3268-a571-b0889dbf40b6"
+)  # fmt: skip
+# The measures of the realism issue's table (real vs ours), as features of the report.
+ISSUE_TABLE = (
+    "speed_mps", "turn_speed_mps", "accel_long_mps2", "accel_lat_mps2", "yaw_rate_radps",
+    "lane_offset_m", "heading_motion_error_deg", "car_length_m", "car_width_m",
+)  # fmt: skip
 KINEMATIC_NOISE = ("jerk_mps3", "yaw_rate_radps")
 SCENE = ("parked", "car_length_m", "car_width_m", "density_veh_per_lane_km")
 
@@ -77,6 +92,15 @@ def second_seed(tmp_path_factory) -> Path:
     return root
 
 
+@pytest.fixture(scope="module")
+def miami(tmp_path_factory) -> Path:
+    """The annotated Miami log imported as a run folder (the real reference)."""
+    root = tmp_path_factory.mktemp("miami")
+    (item,) = find_sources(MIAMI)
+    write_run(read_recording(item), read_map(item.map_file), root / "tracks" / item.run_id)
+    return root
+
+
 def _noisy_copy(source: Path, target: Path, sigma_m: float, sigma_rad: float) -> Path:
     """Each run of `source` with Gaussian noise on the centre and the heading, seeded."""
     rng = np.random.default_rng(7)
@@ -104,6 +128,27 @@ def test_a_second_seed_scores_nearly_the_same(tiny_dataset, second_seed):
     score, results = realism_score(second_seed, tiny_dataset)
     assert 0.9 < score < 1.0
     assert results["family_scores"]["map"] > 0.95
+    for name in ISSUE_TABLE:
+        assert results["features"][name]["score"] > 0.8, name
+
+
+def test_against_the_real_log_sumo_driving_scores_clearly_worse(tiny_dataset, miami):
+    """Pins SUMO's default behaviour (the tiny test dataset's): calibrated behaviour will, and
+    should, move these numbers."""
+    score, results = realism_score(tiny_dataset, miami)
+    self_score, _ = realism_score(miami, miami)
+    assert self_score == 1.0 and score < 0.5
+    features = results["features"]
+    for name in ISSUE_TABLE:  # a second seed scores above 0.8 on each of them
+        assert features[name]["score"] < 0.65 and features[name]["w1_iqr"] > 0.25, name
+    real, ours = results["headline"]["reference"], results["headline"]["data"]
+    assert (
+        ours["median speed of moving vehicles (m/s)"]
+        > 1.5 * real["median speed of moving vehicles (m/s)"]
+    )
+    parked = "share of 10.8 s track windows parked (%)"
+    assert ours[parked] < 0.6 * real[parked]
+    assert ours["car length, p10-p90 spread (m)"] == 0.0 < real["car length, p10-p90 spread (m)"]
 
 
 def test_pose_noise_moves_jerk_and_yaw_rate_not_the_scene(tiny_dataset, tmp_path):

@@ -16,7 +16,9 @@ measured by one rule (SUMO's lane positions are not used):
   beyond half the lane's width + OFF_LANE_MARGIN_M.
 - Intersection lanes: junction-internal lanes (`is_internal`; for AV2 maps `is_intersection`)
   of a junction with three or more neighbouring junctions. SUMO's internal lanes where a road
-  only splits or changes its lane count (two neighbours) are road, not intersection.
+  only splits or changes its lane count (two neighbours) are road, not intersection. Where
+  the graph does not know the junctions a road leads to (AV2 maps name only their
+  intersections) the map's own flag decides.
 - Zones: `inside` on an intersection lane; `approach` within ZONE_REACH_M (50 m) along the
   lane graph before entering one; `exit` within 50 m after leaving one (the nearer of the two
   when both hold); `other` further away; -1 for steps on no lane. Distances run along
@@ -67,11 +69,15 @@ class LaneTable:
     samples_xy_m: np.ndarray  # (K, 2) 1 m samples of the road lanes' centre lines
 
 
-def _neighbour_count(graph: LaneGraph, junction_id: str) -> int:
+def _neighbour_count(graph: LaneGraph, junction_id: str) -> int | None:
+    """How many other junctions a junction's roads lead to; None when a road's far end is
+    no junction of the graph (an AV2 map names none beyond its intersections)."""
     node = graph.junctions[junction_id]
-    ends = {graph.edges[e].from_node for e in node.incoming if e in graph.edges}
-    ends |= {graph.edges[e].to_node for e in node.outgoing if e in graph.edges}
-    return len(ends - {junction_id})
+    ends = [graph.edges[e].from_node for e in node.incoming if e in graph.edges]
+    ends += [graph.edges[e].to_node for e in node.outgoing if e in graph.edges]
+    if any(end not in graph.junctions for end in ends):
+        return None
+    return len(set(ends) - {junction_id})
 
 
 def intersection_lanes(graph: LaneGraph) -> set[str]:
@@ -82,7 +88,8 @@ def intersection_lanes(graph: LaneGraph) -> set[str]:
             continue
         edge = graph.edges.get(lane.edge_id)
         node = edge.from_node if edge is not None else None
-        if node not in graph.junctions or _neighbour_count(graph, node) >= 3:
+        count = _neighbour_count(graph, node) if node in graph.junctions else None
+        if count is None or count >= 3:
             found.add(lane.lane_id)
     return found
 

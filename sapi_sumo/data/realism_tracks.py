@@ -138,6 +138,13 @@ def load_steps(run_dirs: Sequence[Path], step_s: float) -> Steps:
     }
     vehicles = 0
     for index, run_dir in enumerate(run_dirs):
+        period = record_period_s(read_run_meta(run_dir))
+        every = step_s / period
+        if abs(every - round(every)) > 1e-6 or round(every) < 1:
+            raise ConfigError(
+                f"{Path(run_dir) / 'run.json'}: recorded every {period} s, which cannot be "
+                f"compared at {step_s} s per step"
+            )
         cols = read_run(run_dir, step_s=step_s).columns
         missing = [c for c in (*_COLUMNS, "vclass", "lane_id") if c not in cols]
         if missing:

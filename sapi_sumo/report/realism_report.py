@@ -52,8 +52,8 @@ def compare_sources(
     if not datasets:
         raise ConfigError("no dataset to compare")
     step = step_s
-    if step is None:
-        step = min(pick_step_s(source, reference) for source in datasets.values())
+    if step is None:  # the finest period every dataset and the reference have
+        step = max(pick_step_s(source, reference) for source in datasets.values())
     ref = features_of(reference, step)
     compared = {}
     for label, source in progress(datasets.items(), "realism", unit="dataset", leave=False):
