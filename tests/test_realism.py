@@ -177,6 +177,9 @@ def test_the_command_writes_the_report_and_refuses_bad_input(tiny_dataset, tmp_p
     assert main([*again, "--report", str(out)]) == 2  # a report is there: no --overwrite
     assert main(["realism", "--data", str(tmp_path / "none"), "--reference", "x"]) == 2
     assert "no run folder" in capsys.readouterr().err
+    named = ["realism", "--data", str(tracks / "t_priority-*"), "--reference", "miami"]
+    assert main([*named, "--report", str(tmp_path / "vs-miami")]) == 0  # the shipped AV2 log
+    assert "realism against miami at 0.4 s" in capsys.readouterr().out
 
 
 def test_eval_with_a_reference_adds_the_realism_section(runs, tiny_dataset, tmp_path):

@@ -303,6 +303,14 @@ def bench_eval(work: Path) -> dict[str, str]:
     }
 
 
+@bench("realism")
+def bench_realism(work: Path) -> dict[str, str]:
+    """The realism report of the default dataset against the Miami log (docs/realism.md)."""
+    from sapi_sumo.report.realism_report import realism_timing
+
+    return realism_timing(_dataset(work), work)
+
+
 @bench("ray")
 def bench_ray(work: Path) -> dict[str, str]:
     """The default profile with 2 workers on the process pool, then on a local Ray instance

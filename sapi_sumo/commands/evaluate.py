@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import glob
 import logging
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -23,10 +24,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--reference",
-        type=Path,
         default=None,
-        help="a dataset (or run folders) of real tracks: adds the data's realism against it "
-        "to the report (its realism/ folder and a section of index.html)",
+        help="a dataset (or run folders) of real tracks, or `miami` (the AV2 log of "
+        "tests/data/av2): adds the data's realism against it to the report (realism/)",
     )
 
 
@@ -64,15 +64,21 @@ def run(args: argparse.Namespace) -> int:
     runs = expand_runs(args.runs)
     dataset = open_dataset(args.data)
     report = args.report or Path("reports") / dataset.name
-    results = write_report(
-        runs,
-        args.data,
-        report,
-        split=args.split,
-        device=args.device,
-        overwrite=args.overwrite,
-        reference=args.reference,
-    )
+    with tempfile.TemporaryDirectory(prefix="sapi-realism-") as tmp:
+        reference = args.reference
+        if reference is not None:
+            from sapi_sumo.report.realism_report import named_reference
+
+            reference = named_reference(reference, Path(tmp)) or reference
+        results = write_report(
+            runs,
+            args.data,
+            report,
+            split=args.split,
+            device=args.device,
+            overwrite=args.overwrite,
+            reference=reference,
+        )
     print(results["markdown_table"])
     if "realism" in results:
         realism = results["realism"]

@@ -4,7 +4,7 @@ Compares the tracks of one or more datasets (SUMO-generated or imported) with a 
 feature by feature (report/realism.py), and writes the report folder
 (report/realism_report.py): results.json, results.md, hist_<feature>.png, index.html.
 
-    sapi-sumo realism --data data/default --reference data/av2-miami
+    sapi-sumo realism --data data/default --reference miami    # the AV2 Miami log
     sapi-sumo realism --data data/default --data data/diverse \\
         --data 'data/default/tracks/t_priority-*' --reference data/av2-miami --report reports/r
 
@@ -15,6 +15,7 @@ folders (one network of a dataset: `DATA/tracks/<scenario>-*`).
 from __future__ import annotations
 
 import argparse
+import tempfile
 from pathlib import Path
 
 HELP = "compare datasets' driving with a reference's (real) tracks; writes a realism report"
@@ -27,7 +28,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         required=True,
         help="dataset folder, run folder or quoted glob of run folders (repeatable)",
     )
-    p.add_argument("--reference", required=True, help="the reference dataset or run folders")
+    p.add_argument(
+        "--reference",
+        required=True,
+        help="the reference dataset or run folders; `miami`: the annotated AV2 Miami log of "
+        "tests/data/av2 (imported on the fly)",
+    )
     p.add_argument(
         "--report", type=Path, default=None, help="report folder [reports/realism-<data>]"
     )
@@ -54,14 +60,16 @@ def _label(source: str, taken: set[str]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sapi_sumo.report.realism_report import write_realism_report
+    from sapi_sumo.report.realism_report import named_reference, write_realism_report
 
     taken: set[str] = set()
     datasets = {_label(source, taken): source for source in args.data}
     report = args.report or Path("reports") / f"realism-{next(iter(datasets))}"
-    results = write_realism_report(
-        datasets, args.reference, report, step_s=args.step_s, overwrite=args.overwrite
-    )
+    with tempfile.TemporaryDirectory(prefix="sapi-realism-") as tmp:
+        reference = named_reference(args.reference, Path(tmp)) or args.reference
+        results = write_realism_report(
+            datasets, reference, report, step_s=args.step_s, overwrite=args.overwrite
+        )
     ref = results["reference"]["name"]
     print(f"realism against {ref} at {results['step_s']} s per step:")
     for label, entry in results["datasets"].items():

@@ -31,7 +31,8 @@ from sapi_sumo.data.realism_tracks import Steps
 FRAME_SPACING_M = 1.0e5
 NEAREST_MAX_M = 50.0
 HEADWAY_MIN_MPS = 1.0
-CLOSING_MIN_MPS = 0.1
+CLOSING_MIN_MPS = 0.5
+"""Slower closing in is a standing queue's jitter (real annotations), not an approach."""
 DENSITY_RADIUS_M = 40.0
 MIN_LANE_KM = 0.05
 """Below this much lane near a point (off the map) its density is left undefined."""

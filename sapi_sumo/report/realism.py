@@ -169,6 +169,11 @@ def _cached(fingerprint: tuple[tuple[str, int], ...], step_s: float) -> FeatureS
     return extract_features([Path(p) for p, _ in fingerprint], step_s)
 
 
+def clear_feature_cache() -> None:
+    """Forget the cached features (a timing measures the extraction afresh)."""
+    _cached.cache_clear()
+
+
 def features_of(source: Source, step_s: float) -> FeatureSet:
     """The FeatureSet of `source` at `step_s` (run folders' features cached per process)."""
     if isinstance(source, FeatureSet):
@@ -196,6 +201,7 @@ def realism_score(
 
 
 __all__ = [
+    "clear_feature_cache",
     "compare",
     "features_of",
     "group_mask",

@@ -20,18 +20,19 @@ from __future__ import annotations
 import json
 import logging
 import shutil
+import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from sapi_sumo.config import ConfigError
+from sapi_sumo.config import REPO_ROOT, ConfigError
 from sapi_sumo.io import FolderKind, check_writable_folder, claim_folder, refuse_foreign, temp_path
 from sapi_sumo.progress import progress
 from sapi_sumo.report.build import replace_report
 from sapi_sumo.report.html import realism_section_html
-from sapi_sumo.report.realism import Source, features_of, pick_step_s
+from sapi_sumo.report.realism import Source, clear_feature_cache, features_of, pick_step_s
 from sapi_sumo.report.realism import compare as compare_features
 from sapi_sumo.report.realism_spec import FEATURES, GROUPS, SPECS
 from sapi_sumo.report.tables import json_safe
@@ -43,6 +44,11 @@ REALISM_FOLDER = FolderKind(
     "realism report", ("results.json", "results.md", "hist_*.png", "index.html")
 )
 ZONE_PANELS = ("all", "approach", "inside", "exit")
+MIAMI_LOG = (
+    REPO_ROOT / "tests/data/av2/tests/unit/evaluation/scenario_mining/data"
+    / "3b3570b4-7b0b-3268-a571-b0889dbf40b6"
+)  # fmt: skip
+"""The annotated Miami sensor log of av2-api's test data: the project's real reference."""
 
 
 def compare_sources(
@@ -223,11 +229,57 @@ def write_realism_report(
     return results
 
 
+def miami_reference(out: Path) -> Path:
+    """The Miami log (MIAMI_LOG) as one run folder under `out/tracks/` (what import-av2
+    writes for it); returns `out`."""
+    from sapi_sumo.data.av2_recording import read_recording
+    from sapi_sumo.data.av2_runs import write_run
+    from sapi_sumo.data.av2_source import find_sources
+    from sapi_sumo.scene.maps import read_map
+
+    for item in find_sources(MIAMI_LOG):
+        write_run(read_recording(item), read_map(item.map_file), out / "tracks" / item.run_id)
+    return out
+
+
+NAMED_REFERENCES = {"miami": miami_reference}
+"""References a command may name instead of a folder (`--reference miami`)."""
+
+
+def named_reference(text: str, work: Path) -> Path | None:
+    """The named reference `text` written under `work` (None when `text` names none, or a
+    folder of that name exists: a path always wins)."""
+    if text not in NAMED_REFERENCES or Path(text).exists():
+        return None
+    return NAMED_REFERENCES[text](work / text)
+
+
+def realism_timing(data: Path, work: Path, reference: Source | None = None) -> dict[str, str]:
+    """`make bench`'s figures: the wall time of the whole realism report of `data` against
+    `reference` (default: the Miami log, imported into `work` first), both sides' features
+    extracted afresh."""
+    reference = miami_reference(work / "reference") if reference is None else reference
+    clear_feature_cache()
+    t0 = time.perf_counter()
+    results = write_realism_report({"data": data}, reference, work / "report")
+    wall_s = time.perf_counter() - t0
+    steps = results["datasets"]["data"]["counts"]["data"]["vehicle_steps"]
+    return {
+        "realism report wall, data vs reference (s) (goal < 60)": f"{wall_s:.1f}",
+        "vehicle-steps compared (data)": f"{steps:,}",
+        "realism report rate (vehicle-steps/s)": f"{steps / wall_s:,.0f}",
+    }
+
+
 __all__ = [
+    "MIAMI_LOG",
     "REALISM_FOLDER",
     "compare_sources",
     "histogram_figure",
+    "miami_reference",
+    "named_reference",
     "realism_markdown",
+    "realism_timing",
     "write_realism_files",
     "write_realism_report",
 ]

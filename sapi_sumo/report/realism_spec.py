@@ -54,7 +54,7 @@ FEATURES: tuple[FeatureSpec, ...] = (
     FeatureSpec("time_headway_s", "interaction", "s", 0.0, 8.0, 80, 0.05,
                 "that gap over the follower's speed (speed at least 1 m/s)"),
     FeatureSpec("ttc_s", "interaction", "s", 0.0, 10.0, 40, 0.04,
-                "time to collision with the leader while closing in"),
+                "time to collision with the leader, closing in faster than 0.5 m/s"),
     FeatureSpec("collision", "interaction", "share", 0.0, 1.0, 2, 0.05,
                 "the box overlaps another vehicle's box (0/1 per step)"),
     FeatureSpec("lane_offset_m", "map", "m", 0.0, 3.0, 60, 0.08,
