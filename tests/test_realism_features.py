@@ -115,3 +115,11 @@ def test_run_folders_and_the_common_period(tmp_path, straight_run):
     assert common_step_s([fast], [straight_run]) == pytest.approx(0.4)
     with pytest.raises(ConfigError, match="no run folder"):
         run_folders(tmp_path / "nothing")
+
+
+def test_bad_input_is_one_line_naming_the_run(tmp_path, straight_run):
+    with pytest.raises(ConfigError, match=r"run\.json: recorded every 0\.4 s"):
+        extract_features(straight_run, step_s=0.1)
+    empty = write_run(tmp_path / "empty", [_row(0.0, "p", 0, 0, 0, "") | {"vclass": "pedestrian"}])
+    with pytest.raises(ConfigError, match="no road vehicle"):
+        extract_features(empty, step_s=0.4)

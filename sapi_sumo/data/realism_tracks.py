@@ -132,7 +132,11 @@ _COLUMNS = ("time_s", "vehicle_id", "x_m", "y_m", "heading_rad", "length_m", "wi
 
 
 def load_steps(run_dirs: Sequence[Path], step_s: float) -> Steps:
-    """Read every run at `step_s` (data/tracks.read_run) into one `Steps`."""
+    """Read every run at `step_s` (data/tracks.read_run) into one `Steps`.
+
+    Raises ConfigError naming the run when its period does not divide `step_s`, a column is
+    missing, or no run holds a road vehicle.
+    """
     parts: dict[str, list[np.ndarray]] = {
         k: [] for k in (*_COLUMNS, "vclass", "lane_id", "run", "vehicle")
     }
@@ -156,7 +160,10 @@ def load_steps(run_dirs: Sequence[Path], step_s: float) -> Steps:
         names, vehicle = np.unique(cols["vehicle_id"][road], return_inverse=True)
         parts["vehicle"].append(vehicle.astype(np.int64) + vehicles)  # unique across runs
         vehicles += len(names)
-    col = {k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
+    col = {k: np.concatenate(v) for k, v in parts.items()}
+    if not len(col["run"]):
+        where = Path(run_dirs[0]) if len(run_dirs) == 1 else f"{Path(run_dirs[0]).parent}/*"
+        raise ConfigError(f"{where}: no road vehicle recorded in these runs")
     run = col["run"].astype(np.int32)
     time_s = col["time_s"].astype(np.float64)
     vehicle = col["vehicle"].astype(np.int64)

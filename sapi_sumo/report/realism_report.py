@@ -44,6 +44,7 @@ REALISM_FOLDER = FolderKind(
     "realism report", ("results.json", "results.md", "hist_*.png", "index.html")
 )
 ZONE_PANELS = ("all", "approach", "inside", "exit")
+REFERENCE_COLOR = {"reference": (110, 110, 110)}  # grey, dashed; datasets take the palette
 MIAMI_LOG = (
     REPO_ROOT / "tests/data/av2/tests/unit/evaluation/scenario_mining/data"
     / "3b3570b4-7b0b-3268-a571-b0889dbf40b6"
@@ -172,7 +173,7 @@ def histogram_figure(results: Mapping[str, Any], name: str) -> np.ndarray:
             title, unit = f"{name}: {zone}", spec.unit
             chart = line_chart(
                 series, title=title, x_label=unit, y_label="share of values", width=560,
-                height=360, markers=False, dashed={"reference"},
+                height=360, markers=False, dashed={"reference"}, colors=REFERENCE_COLOR,
             )  # fmt: skip
             panels.append(chart)
     if not panels:

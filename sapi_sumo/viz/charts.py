@@ -42,6 +42,7 @@ def line_chart(
     height: int = 500,
     dashed: set[str] | None = None,
     markers: bool | None = None,
+    colors: Mapping[str, Color] | None = None,
 ) -> np.ndarray:
     """Line chart with one coloured line per series, ticks, grid, legend and title.
 
@@ -60,6 +61,8 @@ def line_chart(
         dashed: names of series drawn dashed.
         markers: draw a marker at every point; None = only for series of at most
             MARKER_LIMIT points.
+        colors: a BGR colour for some series by name; every other series takes
+            PALETTE_BGR's colour at its position in `series`.
 
     Returns:
         (height, width, 3) BGR uint8 image.
@@ -111,8 +114,9 @@ def line_chart(
     marker_px = max(2, int(round(4 * scale)))
     dash_px = int(14 * scale)
     ink = np.zeros((height, width), np.uint8)  # where data is drawn, to place the legend
+    colors = colors or {}
     for index, (name, xs, ys) in enumerate(data):
-        color = PALETTE_BGR[index % len(PALETTE_BGR)]
+        color = colors.get(name, PALETTE_BGR[index % len(PALETTE_BGR)])
         shape = MARKERS[index % len(MARKERS)]
         finite = np.isfinite(xs) & np.isfinite(ys)
         points = frame.to_px(np.where(finite, xs, 0.0), np.where(finite, ys, 0.0))
@@ -134,7 +138,7 @@ def line_chart(
         cv2.rectangle(image, (x0, y0), (x0 + box_w, y0 + box_h), WHITE, -1)
         cv2.rectangle(image, (x0, y0), (x0 + box_w, y0 + box_h), AXIS, 1)
         for index, name in enumerate(names):
-            color = PALETTE_BGR[index % len(PALETTE_BGR)]
+            color = colors.get(name, PALETTE_BGR[index % len(PALETTE_BGR)])
             cy = y0 + int(4 * scale) + row_h * index + row_h // 2
             sample = np.array([[x0 + int(8 * scale), cy], [x0 + int(36 * scale), cy]], np.int32)
             draw_polyline(image, sample, color, thickness, int(10 * scale) if name in dashed else 0)
