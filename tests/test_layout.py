@@ -120,6 +120,7 @@ def test_every_command_resolves_to_its_module(name):
         + (["--av2", "a", "--data", "d"] if name == "import-av2" else [])
         + (["--run", "r"] if name == "export" else [])
         + (["--run", "r", "--data", "d", "--sample", "s"] if name == "whatif" else [])
+        + (["--data", "d", "--reference", "r"] if name == "realism" else [])
     )
     assert args.command == name
 

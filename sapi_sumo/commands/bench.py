@@ -303,6 +303,14 @@ def bench_eval(work: Path) -> dict[str, str]:
     }
 
 
+@bench("realism")
+def bench_realism(work: Path) -> dict[str, str]:
+    """The realism report of the default dataset against the Miami log (docs/realism.md)."""
+    from sapi_sumo.report.realism_report import realism_timing
+
+    return realism_timing(_dataset(work), work)
+
+
 @bench("import")
 def bench_import(work: Path) -> dict[str, str]:
     """import-av2 on >= 1,000 round-trip scenarios and on the Miami log (data/av2_bench.py)."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import glob
 import logging
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -20,6 +21,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="auto", help="auto | cpu | cuda[:n]")
     p.add_argument(
         "--overwrite", action="store_true", help="replace a report folder this tool wrote"
+    )
+    p.add_argument(
+        "--reference",
+        default=None,
+        help="a dataset (or run folders) of real tracks, or `miami` (the AV2 log of "
+        "tests/data/av2): adds the data's realism against it to the report (realism/)",
     )
 
 
@@ -57,9 +64,24 @@ def run(args: argparse.Namespace) -> int:
     runs = expand_runs(args.runs)
     dataset = open_dataset(args.data)
     report = args.report or Path("reports") / dataset.name
-    results = write_report(
-        runs, args.data, report, split=args.split, device=args.device, overwrite=args.overwrite
-    )
+    with tempfile.TemporaryDirectory(prefix="sapi-realism-") as tmp:
+        reference = args.reference
+        if reference is not None:
+            from sapi_sumo.report.realism_report import named_reference
+
+            reference = named_reference(reference, Path(tmp)) or reference
+        results = write_report(
+            runs,
+            args.data,
+            report,
+            split=args.split,
+            device=args.device,
+            overwrite=args.overwrite,
+            reference=reference,
+        )
     print(results["markdown_table"])
+    if "realism" in results:
+        realism = results["realism"]
+        print(f"realism against {realism['reference']}: {realism['score']:.3f} (report realism/)")
     print(f"report: {report}  (open {report / 'index.html'} in a browser)")
     return 0
