@@ -38,7 +38,7 @@ overwrite_arg = $(if $(OVERWRITE),--overwrite)
 backend_arg   = $(if $(BACKEND),--backend $(BACKEND))
 train_launch  = $(if $(NPROC),$(PY) -m torch.distributed.run --standalone --nproc_per_node=$(NPROC),$(PY))
 
-.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval table export-av2 demo test lint bench gpu-check clean
+.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval table export-av2 demo test lint docs wheel-check bench gpu-check clean
 
 setup: $(VENV)/.installed
 
@@ -46,7 +46,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PYTHON_BOOT) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "$(TORCH_SPEC)"
-	$(PY) -m pip install --quiet -e ".[dev,cluster,export,av2]"
+	$(PY) -m pip install --quiet -e ".[dev,cluster,export,av2,docs]"
 	$(PY) -m pip install --quiet --no-deps "$(AV2_SPEC)"
 	touch $@
 
@@ -93,6 +93,16 @@ lint: setup
 	$(PY) -m ruff check sapi_sumo tests
 	$(PY) -m ruff format --check sapi_sumo tests
 	$(PY) -m mypy
+
+# The documentation site (mkdocs.yml, docs/) into site/; --strict: a broken link, a missing
+# page or a stale CLI reference fails the build. Nothing is fetched from the network.
+docs: setup
+	$(PY) -m mkdocs build --strict --quiet --site-dir site
+
+# `python -m build`, the wheel installed alone into a fresh venv, run from an empty folder
+# (.ci/wheel-check says how the venv gets its dependencies without the network).
+wheel-check: setup
+	PY=$(PY) bash .ci/wheel-check
 
 # Table I over several seeds with a learning-rate sweep per model (hours on a 2-core CPU).
 table: setup

@@ -17,9 +17,24 @@ from typing import Any
 
 import tomllib
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-NETWORKS_DIR = REPO_ROOT / "networks"
-SCENARIOS_DIR = REPO_ROOT / "scenarios"
+PACKAGE_DIR = Path(__file__).resolve().parent
+REPO_ROOT = PACKAGE_DIR.parent
+SHIPPED_DIR = PACKAGE_DIR / "shipped"
+"""In an installed wheel: the checkout's networks/ and scenarios/ as package data (setup.py)."""
+
+
+def shipped_folder(name: str) -> Path:
+    """The top-level folder `name` (networks, scenarios) of the checkout this package runs
+    from; installed from a wheel (no checkout around the package), the copy the wheel ships
+    under sapi_sumo/shipped/. A checkout is a folder holding pyproject.toml and `name`."""
+    checkout = REPO_ROOT / name
+    if (REPO_ROOT / "pyproject.toml").is_file() and checkout.is_dir():
+        return checkout
+    return SHIPPED_DIR / name
+
+
+NETWORKS_DIR = shipped_folder("networks")
+SCENARIOS_DIR = shipped_folder("scenarios")
 
 
 class ConfigError(ValueError):
@@ -68,7 +83,7 @@ def load_toml(path: Path) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 # Profiles: sapi_sumo/profiles/<name>.toml, one table per stage ([dataset], [train], [eval]).
 
-PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
+PROFILES_DIR = PACKAGE_DIR / "profiles"
 
 
 def profile_names() -> list[str]:
@@ -185,9 +200,11 @@ def to_dict(obj: Any) -> Any:
 
 __all__ = [
     "NETWORKS_DIR",
+    "PACKAGE_DIR",
     "PROFILE_SECTIONS",
     "REPO_ROOT",
     "SCENARIOS_DIR",
+    "SHIPPED_DIR",
     "ConfigError",
     "FieldError",
     "Interrupted",
@@ -200,5 +217,6 @@ __all__ = [
     "profile_names",
     "replace",
     "require",
+    "shipped_folder",
     "to_dict",
 ]

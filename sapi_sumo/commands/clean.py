@@ -76,7 +76,7 @@ def remove_owned(path: Path, kinds: list[FolderKind]) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sapi_sumo.sumo.build import remove_built_networks
+    from sapi_sumo.sumo.build import built_networks_dir, remove_built_networks
 
     root = Path(args.root)
     if not root.is_dir():
@@ -92,9 +92,8 @@ def run(args: argparse.Namespace) -> int:
                 folder.rmdir()
         if (root / parent).is_dir() and not any((root / parent).iterdir()):
             (root / parent).rmdir()
-    from sapi_sumo.config import REPO_ROOT
-
-    networks = remove_built_networks() if root.resolve() == REPO_ROOT else 0
+    built = built_networks_dir()  # the checkout's networks/ (from a wheel: ./networks)
+    networks = remove_built_networks() if (root.resolve() / "networks") == built else 0
     for path in removed:
         print(f"removed {path}")
     for path in kept:

@@ -5,7 +5,11 @@ optionally `<name>.con.xml` / `<name>.tll.xml`) plus `network.toml`, which says 
 claims to be (junction kind, control, legs, movements). `build_network` turns the XML into
 `networks/<name>/<name>.net.xml`; the build is deterministic (the date comment netconvert
 writes is stripped), skipped when the sources have not changed (`<name>.sha256` stamp), and
-never replaces a `.net.xml` it did not build. Any other network (`.net.xml` or `.net.xml.gz`)
+never replaces a `.net.xml` it did not build. In a checkout the net is built beside its
+sources; installed from a wheel (sources in the package, sapi_sumo/shipped/networks) it is
+built in `networks/<name>/` of the working directory: a package folder is no place for outputs,
+and the working directory is where `networks --family` writes its members and `--png` its
+pictures, where a person looks for them. Any other network (`.net.xml` or `.net.xml.gz`)
 is used as it is; sumo/netreader.py reads them all.
 """
 
@@ -19,7 +23,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from sapi_sumo.config import NETWORKS_DIR, ConfigError, load_toml
+from sapi_sumo.config import NETWORKS_DIR, SHIPPED_DIR, ConfigError, load_toml
 from sapi_sumo.io import atomic_write_bytes, atomic_write_text
 from sapi_sumo.sumo.binaries import binary
 from sapi_sumo.sumo.netreader import read_lane_graph
@@ -80,6 +84,17 @@ def network_info(name: str) -> NetworkInfo:
     )
 
 
+def built_networks_dir() -> Path:
+    """The folder holding `<name>/<name>.net.xml` of the shipped networks (module doc)."""
+    if NETWORKS_DIR.is_relative_to(SHIPPED_DIR):
+        return Path("networks").resolve()
+    return NETWORKS_DIR
+
+
+def _built_net(name: str) -> Path:
+    return built_networks_dir() / name / f"{name}.net.xml"
+
+
 def _sources(name: str) -> list[Path]:
     folder = NETWORKS_DIR / name
     return [
@@ -102,7 +117,7 @@ def build_network(name: str, *, force: bool = False) -> Path:
     """Build `networks/<name>/<name>.net.xml` from its plain XML; returns the net path."""
     network_info(name)  # unknown names fail here, with the list of known ones
     sources = _sources(name)
-    out = NETWORKS_DIR / name / f"{name}.net.xml"
+    out = _built_net(name)
     stamp = out.with_suffix(".sha256")
     digest = _sources_digest(sources)
     if not force and out.is_file() and stamp.is_file() and stamp.read_text().strip() == digest:
@@ -114,6 +129,7 @@ def build_network(name: str, *, force: bool = False) -> Path:
     args = [binary("netconvert")]
     for path in sources:
         args += [_SOURCE_SUFFIXES[path.name[len(name) :]], str(path)]
+    out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out.parent, prefix=f".{name}.tmp-") as work:
         tmp = Path(work) / out.name
         proc = subprocess.run(
@@ -147,7 +163,7 @@ def remove_built_networks() -> int:
     """Delete every `networks/<name>/<name>.net.xml` this tool built (it has its stamp)."""
     count = 0
     for name in network_names():
-        out = NETWORKS_DIR / name / f"{name}.net.xml"
+        out = _built_net(name)
         stamp = out.with_suffix(".sha256")
         if out.is_file() and stamp.is_file():
             out.unlink()
@@ -174,6 +190,7 @@ __all__ = [
     "NETCONVERT_OPTIONS",
     "NetworkInfo",
     "build_network",
+    "built_networks_dir",
     "check_net_file",
     "network_info",
     "network_names",
