@@ -97,7 +97,7 @@ lint: setup
 # The documentation site (mkdocs.yml, docs/) into site/; --strict: a broken link, a missing
 # page or a stale CLI reference fails the build. Nothing is fetched from the network.
 docs: setup
-	$(PY) -m mkdocs build --strict --quiet --site-dir site
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict --site-dir site
 
 # `python -m build`, the wheel installed alone into a fresh venv, run from an empty folder
 # (.ci/wheel-check says how the venv gets its dependencies without the network).

@@ -10,7 +10,17 @@ Modes (the dataset's `lra` option):
 - "signal": a connection whose link is red (`r`), amber (`y`) or red+amber (`u`) at this
   step is not entered: the LRA ends at its stop line (see lanegraph's docstring).
 - "signal_channel": channel 0 static; channel 2 paints, over the same lane pieces, the state
-  of every signalised connection the static LRA takes (SIGNAL_VALUES; 0 where off).
+  of every signalised connection the static LRA takes (SIGNAL_VALUES; 0 where off). What is
+  painted is the step a light governs, from the approach lane into the connection's FIRST
+  internal lane (`signal_steps`): the stretch from the stop line into the junction. So
+  (1) the internal lanes after it are 0 in channel 2 while channel 0 has them: a left turn
+  past its mid-junction waiting point (SUMO's internal junction, where it yields to
+  oncoming traffic rather than to the light) is not painted; and (2) a vehicle already on
+  an internal lane, past the stop line, gets no channel 2 at all, even on its own amber
+  connection: the light no longer orders it, exactly as "signal" never cuts its LRA.
+  Settled as implemented (issue 26): the independent check matched these bytes, and the
+  rule says "where the light applies"; painting the whole turn would change every
+  signal_channel dataset for no stated gain. tests/test_raster_rules.py pins both points.
 Closed lanes are left out of channel 0 in every mode (a closure changes the map itself).
 
 Cache: the static LRA of (lane, position quantised to `pos_step_m`, vClass, behind

@@ -2,11 +2,16 @@
 
 Image layout (see `sapi_sumo.scene.frames` for the frames): continuous pixel coordinates
 u = W/2 + x/res, v = H - y/res of ego metres (x right, y forward). The target centre sits at
-(u, v) = (W/2, H): the middle of the bottom edge; row 0 is the far end ahead. A pixel (row j,
-col i) is filled when its centre (i + 0.5, j + 0.5) lies inside a drawn shape. OpenCV's LINE_8
-fill takes every pixel the polygon touches (a half-pixel growth on all sides), so shapes are
-inset by half a pixel before drawing; vertices are passed with 1/16 pixel precision. A shape
-thinner than a pixel still fills at least one pixel.
+(u, v) = (W/2, H): the middle of the bottom edge; row 0 is the far end ahead. The fill rule
+as implemented (docs/concepts.md, measured by tests/test_raster_rules.py): OpenCV's LINE_8
+fill takes every pixel the outline passes through (a half-pixel growth on all sides), so
+shapes are inset by half a pixel before drawing; vertices are passed with 1/16 pixel
+precision; lane strips go through cv2.fillPoly, boxes through cv2.fillConvexPoly. Edges
+parallel to the raster axes then fill exactly the pixels whose centre (i + 0.5, j + 0.5) lies
+inside the shape; oblique edges approximately (boxes within 0.35 px, strips within 1 px, the
+most at the seam of two side-by-side strips, both inset), and fillPoly clamps the part of a
+strip beyond the left or right edge into the border column. A shape thinner than a pixel
+still fills at least one pixel.
 
 Channels (uint8):
 - 0, LRA: 255 on every legally reachable lane segment (`reachable_segments`), drawn as the
@@ -19,9 +24,9 @@ Channels (uint8):
   Boxes partly outside the image are clipped; vehicles whose box cannot reach the image are
   culled by a distance test before drawing.
 
-- 2, signal (only with `lra = "signal_channel"`): on the junction-internal lanes of every
-  signalised connection that the static LRA of channel 0 crosses, the state of its light at
-  that step: 255 `G` (priority green), 192 `g` (green, must yield), 160 `s` (right arrow:
+- 2, signal (only with `lra = "signal_channel"`): on the first junction-internal lane of
+  every signalised connection that the static LRA of channel 0 enters from its approach lane
+  (the rule in scene/lra.py), the state of its light at that step: 255 `G` (priority green), 192 `g` (green, must yield), 160 `s` (right arrow:
   stop, then go), 128 `y` (amber), 96 `u` (red+amber), 64 `r` (red); 0 elsewhere and where
   the signal is off (`o`/`O`). Drawn over the same lane pieces as channel 0 (so channel 2
   is nonzero only where channel 0 is), the more permissive state winning where they overlap.
