@@ -86,12 +86,12 @@ demo: setup
 	$(PY) -m sapi_sumo eval --data data/demo --runs 'runs/demo/*' --report reports/demo --overwrite
 
 test: setup
-	$(PY) -m ruff check sapi_sumo tests
+	$(PY) -m ruff check sapi_sumo tests docs/_hooks setup.py
 	$(PY) -m pytest
 
 lint: setup
-	$(PY) -m ruff check sapi_sumo tests
-	$(PY) -m ruff format --check sapi_sumo tests
+	$(PY) -m ruff check sapi_sumo tests docs/_hooks setup.py
+	$(PY) -m ruff format --check sapi_sumo tests docs/_hooks setup.py
 	$(PY) -m mypy
 
 # The documentation site (mkdocs.yml, docs/) into site/; --strict: a broken link, a missing
