@@ -14,6 +14,7 @@ from pathlib import Path
 from setuptools import setup
 from setuptools.command.build_py import build_py
 
+ROOT = Path(__file__).resolve().parent
 NETWORK_SOURCES = ("network.toml", "*.nod.xml", "*.edg.xml", "*.con.xml", "*.tll.xml")
 
 
@@ -34,10 +35,10 @@ class BuildPyWithShipped(build_py):
         super().run()
         if getattr(self, "editable_mode", False):
             return  # an editable install reads the checkout's own folders
-        for rel in shipped_files(Path(".")):
+        for rel in shipped_files(ROOT):
             target = Path(self.build_lib) / "sapi_sumo" / "shipped" / rel
             self.mkpath(str(target.parent))
-            self.copy_file(str(rel), str(target))
+            self.copy_file(str(ROOT / rel), str(target))
 
 
 setup(cmdclass={"build_py": BuildPyWithShipped})
