@@ -41,7 +41,7 @@ overwrite_arg = $(if $(OVERWRITE),--overwrite)
 backend_arg   = $(if $(BACKEND),--backend $(BACKEND))
 train_launch  = $(if $(NPROC),$(PY) -m torch.distributed.run --standalone --nproc_per_node=$(NPROC),$(PY))
 
-.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval realism table export-av2 import-av2 demo test lint bench gpu-check clean
+.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval realism table export-av2 import-av2 demo test lint docs wheel-check bench gpu-check clean
 
 setup: $(VENV)/.installed
 
@@ -49,7 +49,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PYTHON_BOOT) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "$(TORCH_SPEC)"
-	$(PY) -m pip install --quiet -e ".[dev,cluster,export,av2]"
+	$(PY) -m pip install --quiet -e ".[dev,cluster,export,av2,docs]"
 	$(PY) -m pip install --quiet --no-deps "$(AV2_SPEC)"
 	touch $@
 
@@ -99,13 +99,23 @@ demo: setup
 	$(PY) -m sapi_sumo eval --data data/demo --runs 'runs/demo/*' --report reports/demo --overwrite
 
 test: setup
-	$(PY) -m ruff check sapi_sumo tests
+	$(PY) -m ruff check sapi_sumo tests docs/_hooks setup.py
 	$(PY) -m pytest
 
 lint: setup
-	$(PY) -m ruff check sapi_sumo tests
-	$(PY) -m ruff format --check sapi_sumo tests
+	$(PY) -m ruff check sapi_sumo tests docs/_hooks setup.py
+	$(PY) -m ruff format --check sapi_sumo tests docs/_hooks setup.py
 	$(PY) -m mypy
+
+# The documentation site (mkdocs.yml, docs/) into site/; --strict: a broken link, a missing
+# page or a stale CLI reference fails the build. Nothing is fetched from the network.
+docs: setup
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict --site-dir site
+
+# `python -m build`, the wheel installed alone into a fresh venv, run from an empty folder
+# (.ci/wheel-check says how the venv gets its dependencies without the network).
+wheel-check: setup
+	PY=$(PY) bash .ci/wheel-check
 
 # Table I over several seeds with a learning-rate sweep per model (hours on a 2-core CPU).
 table: setup
