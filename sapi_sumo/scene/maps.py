@@ -7,9 +7,9 @@ interchangeable: both become the same `sumo.netreader.LaneGraph` (lanes with cen
 widths, successors, neighbours and lane-change permissions; AV2's `is_intersection` lanes are
 `is_internal`).
 
-`run_network_file(run_dir, meta)` resolves run.json's "network_file": SUMO runs record an
-absolute path, imported runs a path relative to their run folder (so the dataset folder can
-move).
+`run_network_file(run_dir, meta)` resolves run.json's "network_file": imported runs record a
+path relative to their run folder (so the dataset folder can move); SUMO runs record the path
+they were built with (absolute, or relative to the working directory of the build).
 """
 
 from __future__ import annotations
@@ -48,7 +48,12 @@ def run_network_file(run_dir: str | Path, meta: dict[str, Any]) -> Path:
     if not raw:
         raise ConfigError(f"{Path(run_dir) / 'run.json'}: no network_file")
     path = Path(raw)
-    return path if path.is_absolute() else Path(run_dir) / path
+    if path.is_absolute():
+        return path
+    # Imported runs record the map relative to their folder; SUMO runs of a dataset built
+    # with a relative --data record the network relative to the working directory then.
+    beside = Path(run_dir) / path
+    return beside if beside.is_file() or not path.is_file() else path
 
 
 __all__ = ["AV2_MAP_PREFIX", "is_av2_map", "read_map", "run_network_file"]
