@@ -2,6 +2,9 @@
 
 import sys
 
-from sapi_sumo.cli import main
+try:
+    from sapi_sumo.cli import main
+except KeyboardInterrupt:  # Ctrl-C while Python imports the command line: nothing started
+    sys.exit(130)
 
 sys.exit(main())

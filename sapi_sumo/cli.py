@@ -4,23 +4,35 @@ Every command is a module of sapi_sumo/commands with HELP, add_arguments(parser)
 run(args); COMMANDS below lists them. Errors in the user's input (a bad network, scenario,
 density, shard, checkpoint or option) print one line naming the file or key and exit with
 status 2; a full disk or a missing permission one line and status 1; Ctrl-C 130 and SIGTERM
-143, keeping every finished output; a bug one line and status 1 (its traceback with `-v`).
+143, keeping every finished output (Ctrl-C before the command starts, during its imports,
+exits 130 without a word); a bug one line and status 1 (its traceback with `-v`).
 Logging is configured here and only here.
+
+A Ctrl-C (or SIGTERM) is never lost. Python drops an exception raised inside a finaliser
+or a weakref callback ("Exception ignored in ..."), and some extension modules clear one
+raised in Python code they call (a Cython module's init calling `abc.register`). Both
+happen during first imports, and a command imports lazily (a build's first run imports
+libsumo, sumolib, parts of pyarrow), so a KeyboardInterrupt landing there let the command
+run to its end. `_Stops` raises a tracked exception from the signal handlers: when one is
+freed before the command has handled it, it was dropped, and the signal is sent again.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import logging
 import re
 import signal
 import sys
-from types import ModuleType
+import threading
+import weakref
+from types import FrameType, ModuleType
+from typing import Any
 
-from sapi_sumo.config import ConfigError, Terminated
-from sapi_sumo.io import user_os_error
-from sapi_sumo.progress import close_all
+# Only the standard library above: the package's own modules are imported in `main`, where
+# a Ctrl-C during start-up is caught.
 
 # command name -> module of sapi_sumo.commands, in the order `--help` lists them
 COMMANDS = {
@@ -64,16 +76,102 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _on_sigterm(_signum: int, _frame: object) -> None:
-    raise Terminated("terminated (SIGTERM)")
-
-
 def _fail(command: str, message: str) -> None:
+    from sapi_sumo.progress import close_all
+
     close_all()
-    print(f"sapi-sumo {command}: error: {message}", file=sys.stderr)
+    print(f"sapi-sumo {command}: error: {_one_line(message)}", file=sys.stderr)
+
+
+def _one_line(message: str) -> str:
+    """A message as one line. An error a DataLoader worker raised comes back with the
+    worker's traceback in its text: its last line holds the original message."""
+    lines = [line.strip() for line in message.splitlines() if line.strip()]
+    if len(lines) > 1 and "Traceback (most recent call last)" in message:
+        return re.sub(r"^[\w.]+(Error|Exception): ", "", lines[-1])
+    return " ".join(lines)
+
+
+class _Stops:
+    """Signal handlers for Ctrl-C and SIGTERM whose exceptions cannot be lost (module
+    docstring). Each raised exception is watched through a weak reference: freed before
+    `handled` was called, it was dropped somewhere, and the signal goes to the main thread
+    again (from a short timer: sent from the callback itself, which runs where it was
+    dropped, it could be dropped there too)."""
+
+    def __init__(self) -> None:
+        from sapi_sumo.config import Interrupted, Terminated  # not in a handler: an import
+
+        self.kinds: dict[int, type[Interrupted]] = {
+            signal.SIGINT: Interrupted,
+            signal.SIGTERM: Terminated,
+        }
+        self.watched: dict[weakref.ref, int] = {}
+        self.is_handled = False
+        self.previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+        self.previous_hook = sys.unraisablehook
+
+    def install(self) -> None:
+        signal.signal(signal.SIGINT, self._on_signal)
+        signal.signal(signal.SIGTERM, self._on_signal)
+        sys.unraisablehook = self._unraisable
+
+    def restore(self) -> None:
+        for signum, handler in self.previous.items():
+            signal.signal(signum, handler)
+        sys.unraisablehook = self.previous_hook
+
+    def handled(self) -> None:
+        """The command caught the interrupt: it may be freed from now on."""
+        self.is_handled = True
+
+    def _on_signal(self, signum: int, _frame: FrameType | None) -> None:
+        message = "terminated (SIGTERM)" if signum == signal.SIGTERM else ""
+        # no local holds the exception: a reference cycle would delay its freeing
+        raise self._watch(self.kinds[signum](message), signum)
+
+    def _watch(self, exc: BaseException, signum: int) -> BaseException:
+        self.watched[weakref.ref(exc, self._freed)] = signum
+        return exc
+
+    def _freed(self, ref: weakref.ref) -> None:
+        signum = self.watched.pop(ref, signal.SIGINT)
+        if not self.is_handled:
+            main = threading.main_thread().ident
+            # a real signal to the main thread: it also ends a blocking call (a sleep, a wait)
+            timer = threading.Timer(0.05, signal.pthread_kill, args=(main, signum))
+            timer.daemon = True
+            timer.start()
+
+    def _unraisable(self, unraisable: Any) -> None:
+        if unraisable.exc_type is None or not issubclass(unraisable.exc_type, KeyboardInterrupt):
+            self.previous_hook(unraisable)  # a dropped interrupt is sent again, not printed
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        stops = _Stops()
+        stops.install()
+    except KeyboardInterrupt:  # while Python imports the first module of the package
+        return 130
+    try:
+        return _main(argv, stops)
+    except KeyboardInterrupt as exc:  # before the command started (imports, parsing)
+        stops.handled()
+        return 143 if type(exc).__name__ == "Terminated" else 130
+    finally:
+        stops.restore()
+        if argv is None:  # the process's own command line: it exits next
+            # its objects need no more collecting: the interpreter's exit would spend about
+            # a second collecting the networks' and caches' objects (a Ctrl-C's stop too)
+            gc.freeze()
+
+
+def _main(argv: list[str] | None, stops: _Stops) -> int:
+    from sapi_sumo.config import ConfigError, Terminated
+    from sapi_sumo.io import os_error_message, user_os_error
+    from sapi_sumo.progress import close_all
+
     argv = list(sys.argv[1:] if argv is None else argv)
     overrides = [a for a in argv if OVERRIDE.match(a)]
     args = build_parser().parse_args([a for a in argv if a not in overrides])
@@ -90,7 +188,6 @@ def main(argv: list[str] | None = None) -> int:
         format="%(asctime)s %(levelname)s %(message)s",
         datefmt="%H:%M:%S",
     )
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return int(module.run(args) or 0)
     except ConfigError as exc:  # the user's input: one line, status 2
@@ -99,10 +196,10 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         if not user_os_error(exc) or args.verbose:
             raise
-        where = f"{exc.filename}: " if exc.filename else ""
-        _fail(args.command, f"{where}{exc.strerror or exc}")  # a full disk, no permission, ...
+        _fail(args.command, os_error_message(exc))  # a full disk, no permission, ...
         return 1
     except KeyboardInterrupt as exc:
+        stops.handled()
         close_all()
         what = str(exc) if str(exc) else "finished outputs are kept"
         kind = "terminated" if isinstance(exc, Terminated) else "interrupted"
@@ -117,8 +214,6 @@ def main(argv: list[str] | None = None) -> int:
             f"internal error: {type(exc).__name__}: {first} (a bug; rerun with -v for the traceback)",
         )
         return 1
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

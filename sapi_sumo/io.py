@@ -49,16 +49,30 @@ def is_temp_name(name: str) -> bool:
     return name.startswith(".") and TMP_TAG in name
 
 
+@contextlib.contextmanager
+def writing(path: str | os.PathLike[str]) -> Iterator[None]:
+    """OS errors raised in the block without a file name get `path`: a full disk met by a
+    library (pyarrow, OpenCV, torch) then says where it was writing."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename is None and exc.errno is not None:
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+        raise
+
+
 def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], Any]) -> Path:
     """Call `write(tmp)` to produce the file under a temporary name, then rename it to `path`.
 
-    On any error (or interrupt) the temporary file is removed and `path` is untouched.
+    On any error (or interrupt) the temporary file is removed and `path` is untouched; an OS
+    error without a file name (a full disk) is re-raised naming `path`.
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_path(target)
     try:
-        write(tmp)
+        with writing(target):
+            write(tmp)
         if tmp.is_file():
             os.chmod(tmp, 0o644)  # mkstemp-style 0600 files would surprise people sharing data
         os.replace(tmp, target)
@@ -71,7 +85,7 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], Any]) -> 
     return target
 
 
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes | memoryview) -> Path:
     return atomic_write(path, lambda tmp: tmp.write_bytes(data))
 
 
@@ -116,6 +130,12 @@ class FolderKind:
     name: str
     members: tuple[str, ...]
     legacy: Callable[[Path], bool] | None = None
+    # names of temporary files of this kind's writes that `is_temp_name` does not know (an
+    # older version's), removed like the others when a command claims the folder
+    temp: tuple[str, ...] = ()
+
+    def is_temp(self, name: str) -> bool:
+        return is_temp_name(name) or any(fnmatch.fnmatchcase(name, p) for p in self.temp)
 
     def owns(self, relative: str, is_dir: bool = False) -> bool:
         """Whether the entry at `relative` is one this tool writes: a member file, a folder
@@ -123,7 +143,7 @@ class FolderKind:
         parts = PurePosixPath(relative).parts
         if parts and parts[-1] in (MARKER, LOCK) and len(parts) == 1:
             return True
-        if parts and is_temp_name(parts[-1]):
+        if parts and self.is_temp(parts[-1]):
             parent = "/".join(parts[:-1])
             return not parent or self.owns(parent, is_dir=True)
         for pattern in self.members:
@@ -152,7 +172,7 @@ def foreign_entries(path: Path, kind: FolderKind) -> list[str]:
             is_dir = entry.is_dir() and not entry.is_symlink()
             if not kind.owns(rel, is_dir):
                 found.append(rel)
-            elif is_dir and not is_temp_name(entry.name):
+            elif is_dir and not kind.is_temp(entry.name):
                 walk(entry, rel + "/")
 
     walk(path, "")
@@ -193,12 +213,12 @@ class FolderClaim:
         """Remove temporary files and folders left by killed writes; returns how many."""
         removed = 0
         for root, dirs, files in os.walk(self.path):
-            for name in [d for d in dirs if is_temp_name(d)]:
+            for name in [d for d in dirs if self.kind.is_temp(d)]:
                 shutil.rmtree(Path(root) / name, ignore_errors=True)
                 dirs.remove(name)
                 removed += 1
             for name in files:
-                if is_temp_name(name):
+                if self.kind.is_temp(name):
                     (Path(root) / name).unlink(missing_ok=True)
                     removed += 1
         return removed
@@ -314,6 +334,30 @@ def check_new_file(path: Path, *, overwrite: bool, owned_parent: FolderKind | No
         raise ConfigError(f"{path}: exists; pass --overwrite to replace it")
 
 
+def os_error_message(exc: OSError) -> str:
+    """One line for an OS error that is the user's or the machine's (`user_os_error`); a
+    full disk names the file being written and the file system that is full."""
+    where = f"{exc.filename}: " if exc.filename else ""
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        what = "no space left on device" if exc.errno == errno.ENOSPC else "disk quota exceeded"
+        mount = _mount_point(Path(exc.filename)) if exc.filename else None
+        on = f" (the file system at {mount} is full)" if mount and exc.errno == errno.ENOSPC else ""
+        return f"{where}{what}{on}; free some space or write elsewhere, then run it again"
+    return f"{where}{exc.strerror or exc}"
+
+
+def _mount_point(path: Path) -> Path | None:
+    try:
+        folder = path.absolute()
+        while not folder.exists():
+            folder = folder.parent
+        while not os.path.ismount(folder):
+            folder = folder.parent
+        return folder
+    except OSError:
+        return None
+
+
 def user_os_error(exc: OSError) -> bool:
     """OS errors that are the user's or the machine's (a full disk, a file where a folder is
     expected, no permission), reported in one line; others are bugs."""
@@ -343,8 +387,10 @@ __all__ = [
     "claim_folder",
     "foreign_entries",
     "is_owned",
+    "os_error_message",
     "read_json",
     "sha256_of",
     "temp_path",
     "user_os_error",
+    "writing",
 ]

@@ -42,6 +42,7 @@ from types import ModuleType
 from typing import Any
 
 from sapi_sumo.config import ConfigError, Terminated
+from sapi_sumo.io import user_os_error
 
 log = logging.getLogger(__name__)
 BACKENDS = ("local", "ray")
@@ -89,7 +90,8 @@ def run_tasks(
     Ray, `workers` is the CPU count of a local instance and caps the tasks in flight (None:
     all cores locally, the whole cluster when joining one). A ConfigError raised by a task
     is re-raised as is; any other error stops the run and raises WorkerError with the
-    worker's traceback.
+    worker's traceback. An OSError that is the machine's, not a bug (a full disk, no
+    permission: io.user_os_error), is re-raised as an OSError naming the errno and file.
     """
     if not tasks:
         return
@@ -139,6 +141,8 @@ class _Pool:
                         yield index, payload
                     elif status == "config":
                         raise ConfigError(payload)
+                    elif status == "os":  # a full disk, no permission: the user's to fix
+                        raise OSError(*payload)
                     else:
                         message, details = payload
                         raise WorkerError(message, details)
@@ -182,12 +186,22 @@ def _worker_main(conn: Connection, parent_pid: int) -> None:
             reply = ("ok", fn(task))
         except ConfigError as exc:
             reply = ("config", str(exc))
+        except OSError as exc:
+            reply = _os_error_reply(exc)
         except BaseException as exc:  # noqa: BLE001 - reported to the parent, which decides
             reply = ("error", (f"{type(exc).__name__}: {exc}", traceback.format_exc()))
         try:
             conn.send(reply)
         except (BrokenPipeError, OSError):
             return
+
+
+def _os_error_reply(exc: OSError) -> tuple[str, Any]:
+    """A worker's OS error for the parent: the machine's or user's (a full disk, ...) is
+    re-raised there as the same OSError, reported in one line; any other is a bug."""
+    if user_os_error(exc):
+        return "os", (exc.errno, exc.strerror, exc.filename)
+    return "error", (f"{type(exc).__name__}: {exc}", traceback.format_exc())
 
 
 def exit_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
@@ -341,6 +355,8 @@ def _ray_result(ray: ModuleType, ref: Any) -> Any:
         cause = exc.cause
         if isinstance(cause, ConfigError):
             raise ConfigError(str(cause)) from None
+        if isinstance(cause, OSError) and user_os_error(cause):
+            raise OSError(cause.errno, cause.strerror, cause.filename) from None
         if isinstance(cause, KeyboardInterrupt):  # Ctrl-C reached the worker first
             raise KeyboardInterrupt() from None
         raise WorkerError(f"{type(cause).__name__}: {cause}", str(exc)) from None

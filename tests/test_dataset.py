@@ -117,14 +117,14 @@ def test_other_config_into_same_folder_is_refused(tmp_path):
     assert m["config"]["dataset"]["stride_steps"] == 2
 
 
-def test_corrupt_shard_is_named(tmp_path):
+def test_a_truncated_shard_is_rebuilt_by_the_next_build(tmp_path, caplog):
     config = replace(TINY, scenarios=("t_priority",), runs_per_density=3)
     root = tmp_path / "d"
     m = build_dataset(config, root, workers=1, profile="tests")
     path = root / m["shards"][0]["path"]
     path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
-    with pytest.raises(ConfigError, match=f"{path.name}: corrupt or truncated shard"):
-        build_dataset(config, root, workers=1, profile="tests")
+    assert build_dataset(config, root, workers=1, profile="tests") == m  # its own file
+    assert f"{path}: sha256" in caplog.text and "rebuilding it" in caplog.text
 
 
 def test_max_samples_cuts_splits_exactly(tmp_path):

@@ -35,7 +35,7 @@ def _indices(loader) -> np.ndarray:
 
 
 def test_open_dataset_reads_manifest(data_dir: Path) -> None:
-    info = open_dataset(data_dir, verify_hashes=True)
+    info = open_dataset(data_dir)  # sizes and sha256 of every shard
     assert info.name == "synthetic"
     assert info.raster_shape == (12, 2, 32, 16)
     assert info.raster_hw == (32, 16)
@@ -131,7 +131,9 @@ def test_corrupt_shard_names_it(copy_dir: Path, damage: str) -> None:
     shard = copy_dir / "train" / "synthetic-train-r2.parquet"
     data = shard.read_bytes()
     shard.write_bytes(data[: len(data) // 2] if damage == "truncated" else b"\x17garbage" * 999)
-    info = open_dataset(copy_dir)  # the manifest itself is fine
+    with pytest.raises(ConfigError, match=r"synthetic-train-r2\.parquet: sha256 [0-9a-f]{64} "):
+        open_dataset(copy_dir)
+    info = open_dataset(copy_dir, verify=False)  # the manifest itself is fine; decoding is not
     with pytest.raises(
         ConfigError, match=r"synthetic-train-r2\.parquet: corrupt or truncated shard"
     ):

@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from sapi_sumo.commands.options import add_verify_option
 from sapi_sumo.config import replace
 from sapi_sumo.sumo.runner import RunSpec, run_simulation
 from sapi_sumo.sumo.scenario import load_scenario
@@ -24,6 +25,7 @@ HELP = "print measured speed and size figures of every stage"
 log = logging.getLogger(__name__)
 BENCHES: dict[str, Callable[[Path], dict[str, str]]] = {}
 _SHARED: dict[str, Path] = {}  # a dataset made by one benchmark, reused by the later ones
+_VERIFY = {"on": True}  # --no-verify: the benchmarks read their datasets without the sha256 check
 
 
 def _dataset(work: Path) -> Path:
@@ -144,7 +146,7 @@ def bench_dataset(work: Path) -> dict[str, str]:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        info = open_dataset(work / "data")
+        info = open_dataset(work / "data", verify=_VERIFY["on"])
         loader = make_loader(info, "train", 256, shuffle=True, seed=0, workers=0)
         t1 = time.perf_counter()
         seen = sum(len(batch["history"]) for batch in loader)
@@ -218,7 +220,7 @@ def bench_train(work: Path) -> dict[str, str]:
     from sapi_sumo.learn.loss import model_loss
     from sapi_sumo.models.registry import count_parameters, create_model, model_names
 
-    info = open_dataset(_dataset(work))
+    info = open_dataset(_dataset(work), verify=_VERIFY["on"])
     batch = next(iter(make_loader(info, "train", 64, shuffle=True, seed=0)))
     out: dict[str, str] = {}
     for name in model_names():
@@ -286,7 +288,7 @@ def bench_eval(work: Path) -> dict[str, str]:
     from sapi_sumo.data.stream import make_loader
     from sapi_sumo.models.registry import create_model
 
-    info = open_dataset(_dataset(work))
+    info = open_dataset(_dataset(work), verify=_VERIFY["on"])
     model = create_model("sapi", raster_hw=info.raster_hw).eval()
     batches = list(make_loader(info, "test", 256, shuffle=False))
     with torch.inference_mode():
@@ -366,11 +368,13 @@ def bench_gpu(work: Path) -> dict[str, str]:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--only", action="append", default=None, help="run only this benchmark")
+    add_verify_option(p)
 
 
 def run(args: argparse.Namespace) -> int:
     from sapi_sumo.config import ConfigError
 
+    _VERIFY["on"] = not args.no_verify
     names = args.only or list(BENCHES)
     unknown = [n for n in names if n not in BENCHES]
     if unknown:

@@ -5,7 +5,10 @@ Candidates are the children of `data/`, `runs/` (and `runs/<group>/`), `reports/
 `frames/` and, in the package's own checkout, the built networks. A folder is removed only
 when its marker
 (or its own files, for folders from before the marker) says sapi-sumo wrote it as that kind
-and it holds nothing else; anything else is left in place and named.
+and it holds nothing else; anything else is left in place and named. A parent such as
+`runs/demo/` or `data/` carries no marker: it is removed only when this clean emptied it
+(it held outputs that were just removed and nothing else). An empty folder a person made
+(`av2/`, `runs/exp1/`) is left alone: nothing proves it is this tool's.
 """
 
 from __future__ import annotations
@@ -86,12 +89,16 @@ def run(args: argparse.Namespace) -> int:
     kept: list[Path] = []
     for path in _candidates(root):
         (removed if remove_owned(path, kinds) else kept).append(path)
-    for parent in ("runs", "data", "reports", "av2"):  # folders left empty by the removal
-        for folder in sorted((root / parent).glob("*/"), reverse=True) if parent == "runs" else []:
-            if folder.is_dir() and not any(folder.iterdir()):
+    emptied = {path.parent for path in removed}
+    for parent in ("runs", "data", "reports", "av2"):  # folders this clean left empty
+        groups = sorted((root / parent).glob("*/"), reverse=True) if parent == "runs" else []
+        for folder in groups:
+            if folder in emptied and not any(folder.iterdir()):
                 folder.rmdir()
-        if (root / parent).is_dir() and not any((root / parent).iterdir()):
-            (root / parent).rmdir()
+                emptied.add(folder.parent)
+        folder = root / parent
+        if folder in emptied and folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()
     from sapi_sumo.config import REPO_ROOT
 
     networks = remove_built_networks() if root.resolve() == REPO_ROOT else 0

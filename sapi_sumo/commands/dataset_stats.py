@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from sapi_sumo.commands.options import add_verify_option
+
 HELP = "print a dataset's counts and write a PNG grid of example samples"
 
 
@@ -15,6 +17,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--overwrite", action="store_true", help="replace an examples PNG this tool wrote"
     )
+    add_verify_option(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -29,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from sapi_sumo.scene.render_sample import raster_panel
     from sapi_sumo.viz.grid import image_grid, save_png
 
-    info = open_dataset(args.data)
+    info = open_dataset(args.data, verify=not args.no_verify)
     if args.samples < 1:
         raise ConfigError(f"--samples: {args.samples} must be >= 1")
     out = args.out or info.root / "examples.png"

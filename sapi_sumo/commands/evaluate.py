@@ -8,6 +8,8 @@ import logging
 from collections.abc import Sequence
 from pathlib import Path
 
+from sapi_sumo.commands.options import add_verify_option
+
 HELP = "evaluate trained runs on a dataset's test split; writes a report folder"
 log = logging.getLogger(__name__)
 
@@ -21,6 +23,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--overwrite", action="store_true", help="replace a report folder this tool wrote"
     )
+    add_verify_option(p)
 
 
 def expand_runs(patterns: Sequence[str | Path]) -> list[Path]:
@@ -55,10 +58,10 @@ def run(args: argparse.Namespace) -> int:
     from sapi_sumo.report.build import write_report
 
     runs = expand_runs(args.runs)
-    dataset = open_dataset(args.data)
+    dataset = open_dataset(args.data, verify=not args.no_verify)
     report = args.report or Path("reports") / dataset.name
     results = write_report(
-        runs, args.data, report, split=args.split, device=args.device, overwrite=args.overwrite
+        runs, dataset, report, split=args.split, device=args.device, overwrite=args.overwrite
     )
     print(results["markdown_table"])
     print(f"report: {report}  (open {report / 'index.html'} in a browser)")

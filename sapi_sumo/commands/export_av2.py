@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from sapi_sumo.commands.options import add_verify_option
+
 HELP = "write a dataset's samples as Argoverse 2 scenarios (Parquet + static map JSON)"
 
 
@@ -32,6 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--overwrite", action="store_true", help="replace an export this tool wrote there"
     )
+    add_verify_option(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
         max_per_split=args.max_per_split,
         map_radius_m=args.map_radius_m,
         overwrite=args.overwrite,
+        verify=not args.no_verify,
     )
     counts = ", ".join(f"{split} {n}" for split, n in summary["scenarios"].items())
     skipped = sum(summary["skipped"].values())

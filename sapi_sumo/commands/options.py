@@ -20,4 +20,15 @@ def add_train_options(p: argparse.ArgumentParser) -> None:
         help="continue a killed run from its last checkpoint (starts over if it has none)",
     )
     p.add_argument("--overwrite", action="store_true", help="replace a run folder this tool wrote")
+    add_verify_option(p)
     p.epilog = "Any profile key can be overridden: --train.lr=0.001 --per_model.lstm.lr=0.0003"
+
+
+def add_verify_option(p: argparse.ArgumentParser) -> None:
+    """`--no-verify`, for every command that reads a dataset (docs/integrity.md)."""
+    p.add_argument(
+        "--no-verify",
+        action="store_true",
+        help="do not check the shards' sha256 against manifest.json before use (the log "
+        "and the output's config say so)",
+    )

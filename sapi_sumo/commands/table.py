@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from sapi_sumo.commands.options import PROFILE_HELP
+from sapi_sumo.commands.options import PROFILE_HELP, add_verify_option
 from sapi_sumo.config import dataclass_from_table, replace, require
 from sapi_sumo.io import FolderKind, atomic_write_json, atomic_write_text, claim_folder
 
@@ -99,6 +99,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("results"), help="results folder [results]")
     p.add_argument("--device", default="cpu", help="cpu | cuda[:n] | auto [cpu]")
     p.add_argument("--workers", type=int, default=None, help="dataset build workers")
+    add_verify_option(p)
     p.epilog = "Any profile key can be overridden: --table.seeds=[1,2] --table.epochs=5"
 
 
@@ -126,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
         build_dataset(
             dataset_config(profile), data, workers=args.workers, profile=str(args.profile)
         )
-    dataset = open_dataset(data)
+    dataset = open_dataset(data, verify=not args.no_verify)
     started = time.perf_counter()
     load_before = os.getloadavg()
     with claim_folder(root, TABLE_RUNS_FOLDER):
@@ -217,8 +218,13 @@ def _train(
     return summary, command
 
 
-def _data(args) -> Path:
-    return args.data or Path("data") / Path(args.profile).stem
+def _data(args):
+    """The profile's dataset, opened (its shards were hashed once, in `run`)."""
+    from sapi_sumo.data.manifest import open_dataset
+
+    return open_dataset(
+        args.data or Path("data") / Path(args.profile).stem, verify=not args.no_verify
+    )
 
 
 def _batch_size(profile, model: str) -> int:

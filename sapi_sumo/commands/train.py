@@ -76,12 +76,14 @@ def data_folder(args: argparse.Namespace) -> Path:
 
 def train_one(args: argparse.Namespace, name: str, run_dir: Path) -> dict:
     """Train model `name` into `run_dir` with the profile's settings for that model."""
+    from sapi_sumo.data.manifest import open_dataset
     from sapi_sumo.learn.train import train
 
     profile, config, model_kwargs = model_settings(args, name)
+    dataset = open_dataset(data_folder(args), verify=not args.no_verify)
     log.info("training %s -> %s", name, run_dir)
     return train(
-        data_folder(args),
+        dataset,
         run_dir,
         name,
         config,

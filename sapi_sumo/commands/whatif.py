@@ -7,6 +7,7 @@ import argparse
 import re
 from pathlib import Path
 
+from sapi_sumo.commands.options import add_verify_option
 from sapi_sumo.io import FolderKind
 
 HELP = "what-if: one sample with a light forced red/green or a lane closed, predicted twice"
@@ -33,6 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("whatif"), help="output folder [whatif]")
     p.add_argument("--device", default="cpu", help="cpu, cuda or auto [cpu]")
     p.add_argument("--overwrite", action="store_true", help="replace what-ifs this tool wrote")
+    add_verify_option(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -53,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.signal and not args.close_lane:
         raise ConfigError("whatif: give an edit: --signal red|green and/or --close-lane LANE")
     edit = Edit(args.signal or "", tuple(args.close_lane or ()))
-    info = open_dataset(args.data)
+    info = open_dataset(args.data, verify=not args.no_verify)
     checkpoint = args.run / CHECKPOINT_NAME
     name = read_run_config(args.run).get("model", {}).get("name")
     if name is None:
@@ -76,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
         "run": str(args.run),
         "model": name,
         "dataset": str(args.data),
+        "sha256_checked": info.verified,
         "lra": info.lra,
         "edit": {"signal": edit.signal, "close_lanes": list(edit.close_lanes)},
         "changed_pixels_per_channel": changed.sum(axis=(0, 2, 3)).tolist(),

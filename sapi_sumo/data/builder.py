@@ -3,39 +3,56 @@
 One task per simulation run (plan.py), run in worker processes (parallel.py; libsumo: one
 simulation per process). A task simulates (or reuses) `DATA/tracks/<run_id>/`, cuts windows,
 rasterises (samples.py) and writes `DATA/<split>/<run_id>.parquet` under a temporary name
-renamed when complete (shards.py). The manifest is written last, from the shards on disk
-(manifest.py), so a killed build restarted with the same config skips finished shards and
-ends with the manifest an uninterrupted build writes. `DATA/config.json` pins the config:
+renamed when complete, after its sha256 sidecar (shards.py, integrity.py). The manifest is
+written last (manifest.py), so a killed build restarted with the same config skips finished
+shards and ends with the manifest an uninterrupted build writes.
+
+Rebuild rule: a finished shard is kept only when its bytes still have the sha256 recorded
+for it (its sidecar, else the manifest); one that differs, or has no record at all (a shard
+of a build from before sidecars, killed before its manifest), is this tool's own damaged
+file: it is deleted with its run's tracks (which carry no hash of their own) and built
+again, and the log says which and why. The builder never records a hash it did not compute
+from bytes it had just produced. `DATA/config.json` pins the config:
 another config into the same folder is refused unless `overwrite` is given, and even then
 only files this tool wrote there are replaced (io.py).
 
 `backend="ray"` runs the same tasks on Ray (parallel.py), on machines that need not see
-DATA: a task builds its run in a scratch folder of its own machine and returns the files
-(`shard_files`); this process writes them into DATA atomically (`land_shard`), so the
-folder ends byte for byte as the local backend leaves it.
+DATA: a task carries the network files it reads (a family member, a crop, an import, any
+`--net` file: kilobytes) as bytes, builds its run in a scratch folder of its own machine and
+returns the files (`shard_files`); this process writes them into DATA atomically
+(`land_shard`), so the folder ends byte for byte as the local backend leaves it.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import shutil
 import tempfile
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from sapi_sumo.config import ConfigError, Interrupted, Terminated, replace, to_dict
 from sapi_sumo.data.config import DatasetConfig
+from sapi_sumo.data.integrity import (
+    SIDECAR_SUFFIX,
+    bytes_sha256,
+    file_sha256,
+    read_sidecar,
+    sidecar_path,
+)
 from sapi_sumo.data.manifest import build_manifest
 from sapi_sumo.data.plan import NETWORKS, Task, plan, prepare_networks, split_networks
 from sapi_sumo.data.policy import apply_policy
 from sapi_sumo.data.samples import samples_table
 from sapi_sumo.data.schema import SPLITS
-from sapi_sumo.data.shards import shard_entry, trim, write_shard
+from sapi_sumo.data.shards import land_shard_bytes, shard_entry, trim, write_shard
+from sapi_sumo.horizon import STEP_S, WINDOW_STEPS
 from sapi_sumo.io import (
     FolderKind,
     atomic_write,
-    atomic_write_bytes,
     atomic_write_json,
     claim_folder,
     read_json,
@@ -43,7 +60,7 @@ from sapi_sumo.io import (
 from sapi_sumo.parallel import check_backend, check_workers, run_tasks
 from sapi_sumo.progress import progress
 from sapi_sumo.sumo.binaries import sumo_version
-from sapi_sumo.sumo.build import resolve_network
+from sapi_sumo.sumo.build import names_a_file, network_copies, resolve_network
 from sapi_sumo.sumo.family_net import MEMBER_FILES
 from sapi_sumo.sumo.runner import RUN_FILES, check_scenario, run_simulation
 
@@ -64,6 +81,7 @@ def _dataset_members() -> tuple[str, ...]:
         "manifest.json",
         "examples.png",
         *(f"{split}/*.parquet" for split in SPLITS),
+        *(f"{split}/*.parquet{SIDECAR_SUFFIX}" for split in SPLITS),
         *(f"tracks/*/{name}" for name in RUN_FILES),
         *(f"{NETWORKS}/*/{name}" for name in MEMBER_FILES),
     )
@@ -74,30 +92,59 @@ DATASET_FOLDER = FolderKind("dataset", _dataset_members(), _is_legacy_dataset)
 
 def build_shard(task: Task) -> dict:
     """Simulate (or reuse) one run and write its shard; returns the shard's manifest entry."""
-    if task.shard_path.is_file():
-        return shard_entry(task, task.shard_path)
     run_simulation(task.spec)
     table = samples_table(task)
     if task.config.has_policy:
         table = apply_policy(table, task.config)
-    write_shard(task.shard_path, table, task.config.rows_per_group)
-    return shard_entry(task, task.shard_path)
+    digest = write_shard(task.shard_path, table, task.config.rows_per_group)
+    return shard_entry(task, task.shard_path, digest)
 
 
-def shard_files(task: Task) -> dict[str, bytes]:
+@dataclass(frozen=True)
+class ShippedTask:
+    """A task with the bytes of the network files it reads ({path as planned: bytes}), for
+    a machine that does not share this one's file system."""
+
+    task: Task
+    networks: dict[str, bytes] = field(default_factory=dict)
+
+
+def ship(task: Task) -> ShippedTask:
+    """The task with its network file, when that is a file (not a shipped network's name,
+    which every machine builds from the package)."""
+    network = task.scenario.network
+    if not names_a_file(network):
+        return ShippedTask(task)
+    return ShippedTask(task, {network: Path(network).read_bytes()})
+
+
+def shard_files(job: ShippedTask) -> dict[str, bytes]:
     """`build_shard` in a scratch folder of the machine it runs on; returns what it wrote
-    there, {path relative to DATA: bytes}: the shard and the run's tracks files."""
+    there, {path relative to DATA: bytes}: the shard, its sha256 sidecar and the run's
+    tracks files. The task's network files are written into the scratch folder first and
+    read from there (the run records the paths as planned, so the bytes are the local
+    backend's)."""
     with tempfile.TemporaryDirectory(prefix="sapi-task-") as scratch:
-        here = replace(task, root=Path(scratch))
-        build_shard(here)
-        paths = [here.shard_path, *(here.spec.out_dir / name for name in RUN_FILES)]
+        copies = {}
+        for index, (network, data) in enumerate(sorted(job.networks.items())):
+            copy = Path(scratch) / "shipped-networks" / str(index) / Path(network).name
+            copy.parent.mkdir(parents=True)
+            copy.write_bytes(data)
+            copies[network] = copy
+        here = replace(job.task, root=Path(scratch))
+        with network_copies(copies):
+            build_shard(here)
+        shard = here.shard_path
+        paths = [shard, sidecar_path(shard), *(here.spec.out_dir / name for name in RUN_FILES)]
         # a run without a [signal] programme writes no signal_programme.add.xml
         return {str(p.relative_to(scratch)): p.read_bytes() for p in paths if p.is_file()}
 
 
 def land_shard(task: Task, files: dict[str, bytes]) -> dict:
     """Write the files of `shard_files` into DATA, each atomically: the tracks folder
-    first (kept if a finished one is there), then the shard; returns its manifest entry."""
+    first (kept if a finished one is there), then the shard's sidecar and the shard;
+    returns its manifest entry. The shard's sha256 is computed here from the bytes received
+    and must equal the one the worker computed from the bytes it produced."""
     tracks = task.spec.out_dir
     if not (tracks / "run.json").is_file():
 
@@ -109,8 +156,17 @@ def land_shard(task: Task, files: dict[str, bytes]) -> dict:
                     (tmp / name).write_bytes(files[key])
 
         atomic_write(tracks, write_folder)
-    atomic_write_bytes(task.shard_path, files[str(task.shard_path.relative_to(task.root))])
-    return shard_entry(task, task.shard_path)
+    key = str(task.shard_path.relative_to(task.root))
+    data = files[key]
+    sent = files.get(key + SIDECAR_SUFFIX, b"").decode(errors="replace").split()
+    if sent and sent[0] != bytes_sha256(data):
+        raise ConfigError(
+            f"{task.shard_path}: the shard arrived from its Ray task with sha256 "
+            f"{bytes_sha256(data)}, the task wrote {sent[0]} (damaged in transfer); "
+            "run the same command again"
+        )
+    digest = land_shard_bytes(task.shard_path, data)
+    return shard_entry(task, task.shard_path, digest)
 
 
 def _finish(
@@ -121,8 +177,9 @@ def _finish(
         for _index, entry in run_tasks(build_shard, todo, check_workers(workers)):
             yield entry
         return
+    shipped = [ship(t) for t in todo]
     for index, files in run_tasks(
-        shard_files, todo, workers, backend=backend, ray_address=ray_address
+        shard_files, shipped, workers, backend=backend, ray_address=ray_address
     ):
         yield land_shard(todo[index], files)
 
@@ -160,9 +217,10 @@ def build_dataset(
     with claim_folder(root, DATASET_FOLDER, scratch=("config.json",)) as claim:
         resolved = _pin_config(claim, resolved, overwrite)
         prepare_networks(tasks, workers)  # members, imports, crops: DATA/networks/
-        done = [t for t in tasks if t.shard_path.is_file()]
-        todo = [t for t in tasks if not t.shard_path.is_file()]
-        entries = [shard_entry(t, t.shard_path) for t in done]
+        entries = _finished_entries(root, tasks)
+        done_paths = {e["path"] for e in entries}
+        done = [t for t in tasks if str(t.shard_path.relative_to(root)) in done_paths]
+        todo = [t for t in tasks if t not in done]
         bar = progress(total=len(tasks), initial=len(done), desc="dataset", unit="run")
         try:
             for entry in _finish(todo, workers, backend, ray_address):
@@ -179,12 +237,23 @@ def build_dataset(
             ) from exc
         finally:
             bar.close()
+        if not any(e["rows"] for e in entries):
+            raise ConfigError(
+                f"{root}: the {len(tasks)} runs gave no sample: no vehicle was recorded for "
+                f"a whole window ({WINDOW_STEPS} steps of {STEP_S:g} s) within "
+                f"{config.max_distance_to_junction_m:g} m of a junction in the "
+                f"{config.duration_s:g} s recorded after the {config.warmup_s:g} s warm-up; "
+                "lengthen dataset.duration_s or dataset.warmup_s (no manifest was written)"
+            )
         if config.max_samples:
             entries = trim(entries, config, root, tasks)
         manifest = build_manifest(
             name or root.name, config, resolved, entries, sumo_version(), split_networks(tasks)
         )
         atomic_write_json(root / "manifest.json", manifest)
+        for split in SPLITS:  # the manifest now holds every shard's sha256
+            for sidecar in (root / split).glob(f"*.parquet{SIDECAR_SUFFIX}"):
+                sidecar.unlink()
     log.info(
         "dataset %s: %s samples in %.0f s",
         root,
@@ -192,6 +261,45 @@ def build_dataset(
         time.perf_counter() - t0,
     )
     return manifest
+
+
+def _finished_entries(root: Path, tasks: list[Task]) -> list[dict]:
+    """Manifest entries of the shards already in DATA whose bytes still have the sha256
+    recorded for them (sidecar, else manifest.json); any other shard is deleted, with its
+    run's tracks, so that it is built again (module docstring, "Rebuild rule")."""
+    manifest = read_json(root / "manifest.json")
+    listed = {}
+    if isinstance(manifest, dict) and isinstance(manifest.get("shards"), list):
+        listed = {
+            str(e.get("path")): str(e.get("sha256", ""))
+            for e in manifest["shards"]
+            if isinstance(e, dict)
+        }
+    entries = []
+    for task in tasks:
+        shard = task.shard_path
+        if not shard.is_file():
+            continue
+        rel = str(shard.relative_to(root))
+        recorded, where = read_sidecar(shard), shard.name + SIDECAR_SUFFIX
+        if not recorded:
+            recorded, where = listed.get(rel, ""), "manifest.json"
+        actual = file_sha256(shard)
+        if recorded == actual:
+            entries.append(shard_entry(task, shard, recorded))
+            continue
+        why = (
+            f"sha256 {actual} differs from {recorded} recorded in {where}"
+            if recorded
+            else "no sha256 recorded for it (a build killed before its manifest)"
+        )
+        log.warning("%s: %s; rebuilding it and re-simulating its run", shard, why)
+        shard.unlink()
+        sidecar_path(shard).unlink(missing_ok=True)
+        tracks = task.spec.out_dir
+        if tracks.is_dir() and {p.name for p in tracks.iterdir()} <= set(RUN_FILES):
+            shutil.rmtree(tracks)
+    return entries
 
 
 def _pin_config(claim, resolved: dict, overwrite: bool) -> dict:
@@ -222,4 +330,12 @@ def _pin_config(claim, resolved: dict, overwrite: bool) -> dict:
     return wanted
 
 
-__all__ = ["DATASET_FOLDER", "build_dataset", "build_shard", "land_shard", "shard_files"]
+__all__ = [
+    "DATASET_FOLDER",
+    "ShippedTask",
+    "build_dataset",
+    "build_shard",
+    "land_shard",
+    "ship",
+    "shard_files",
+]

@@ -9,6 +9,7 @@ from typing import Any
 
 from sapi_sumo.config import dataclass_from_table, require
 from sapi_sumo.data.schema import SPLITS, RasterShape
+from sapi_sumo.horizon import FUTURE_STEPS, HISTORY_STEPS, STEP_S, WINDOW_STEPS
 from sapi_sumo.scene.lra import LRA_MODES
 
 
@@ -58,6 +59,16 @@ class DatasetConfig:
         for key in ("duration_s", "max_distance_to_junction_m", "metres_per_px", "d_m"):
             require(getattr(self, key) > 0, key, getattr(self, key), "must be > 0")
         require(self.warmup_s >= 0, "warmup_s", self.warmup_s, "must be >= 0")
+        window_s = (WINDOW_STEPS - 1) * STEP_S  # a sample's 27 consecutive records
+        require(
+            self.duration_s >= window_s - 1e-9,
+            "duration_s",
+            self.duration_s,
+            f"is too short for any sample: a window is {HISTORY_STEPS} history + "
+            f"{FUTURE_STEPS} future steps of {STEP_S:g} s, {window_s:g} s of records, all "
+            f"recorded after the warm-up (warmup_s = {self.warmup_s:g} s, not recorded); "
+            f"duration_s must be >= {window_s:g}",
+        )
         for key in ("stride_steps", "runs_per_density", "rows_per_group", "height_px", "width_px"):
             require(getattr(self, key) >= 1, key, getattr(self, key), "must be >= 1")
         require(self.workers >= 0, "workers", self.workers, "must be >= 0 (0 = all cores)")

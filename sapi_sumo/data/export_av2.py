@@ -221,8 +221,8 @@ def _check_run(data_dir: Path, run_id: str) -> Path:
     return folder
 
 
-def _samples(data_dir: Path, splits: Sequence[str]) -> dict[str, dict]:
-    info = open_dataset(data_dir)
+def _samples(data_dir: Path, splits: Sequence[str], verify: bool) -> dict[str, dict]:
+    info = open_dataset(data_dir, verify=verify)
     chosen = {}
     for split in splits:
         if split not in SPLITS:
@@ -242,9 +242,11 @@ def export_av2(
     max_per_split: int = 0,
     map_radius_m: float = MAP_RADIUS_M,
     overwrite: bool = False,
+    verify: bool = True,
 ) -> dict[str, Any]:
     """Write the AV2 export of `data_dir` into `out_dir` (module docstring); returns the
-    content of export.json. Everything is checked before the folder is touched."""
+    content of export.json. Everything is checked before the folder is touched, every
+    shard's sha256 included (unless `verify` is False)."""
     data, out = Path(data_dir), Path(out_dir)
     if max_per_split < 0:
         raise ConfigError(f"--max-per-split: {max_per_split} must be >= 0 (0 = every sample)")
@@ -252,7 +254,7 @@ def export_av2(
         raise ConfigError(f"--map-radius-m: {map_radius_m} must be >= 0 (0 = whole network)")
     if out.resolve().is_relative_to(data.resolve()):
         raise ConfigError(f"{out}: inside the dataset folder {data}; choose a folder outside it")
-    samples = _samples(data, splits)
+    samples = _samples(data, splits, verify)
     runs = sorted({r for chosen in samples.values() for r in chosen["run_id"]})
     folders = {run_id: _check_run(data, run_id) for run_id in runs}
     check_writable_folder(out, AV2_FOLDER)
@@ -263,7 +265,7 @@ def export_av2(
     with claim_folder(out, AV2_FOLDER) as claim:
         if overwrite:
             claim.clear()
-        return _write(data, out, samples, folders, map_radius_m, max_per_split)
+        return _write(data, out, samples, folders, map_radius_m, max_per_split, verify)
 
 
 def _write_scenario(folder: Path, sid: str, table: pa.Table, doc: dict[str, Any]) -> None:
@@ -289,6 +291,7 @@ def _write(
     folders: dict[str, Path],
     map_radius_m: float,
     max_per_split: int,
+    verify: bool,
 ) -> dict[str, Any]:
     maps: dict[Path, NetworkMap] = {}
     rows: list[list[Any]] = []
@@ -342,12 +345,13 @@ def _write(
                      "time_s", "network", "tracks"])  # fmt: skip
     writer.writerows(rows)
     atomic_write_text(out / "scenarios.csv", buffer.getvalue())
-    info = open_dataset(data)
+    info = open_dataset(data, verify=verify)
     summary = {
         "dataset": {
             "path": str(data),
             "name": info.name,
             "manifest_sha256": info.manifest_sha256(),
+            "sha256_checked": info.verified,
         },
         "scenarios": counts,
         "skipped": dict(sorted(skipped.items())),

@@ -5,8 +5,11 @@ resolved config, package and SUMO versions, the git commit, every run's seed and
 per split, scenario, density, junction kind, control and movement. It is written last, from
 the shards on disk, so a finished manifest means a finished dataset.
 
-    info = open_dataset("data/tiny")          # checks the manifest and every shard's size
+    info = open_dataset("data/tiny")   # checks the manifest and every shard's size and sha256
     info.split_rows("train"), info.raster_hw
+
+The sha256 check (integrity.py) reads every shard once per process; `verify=False` (the
+commands' `--no-verify`) skips it and the dataset's description says so.
 """
 
 from __future__ import annotations
@@ -26,10 +29,10 @@ import pyarrow as pa
 import sapi_sumo
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.config import DatasetConfig
+from sapi_sumo.data.integrity import check_sha256, warn_unverified
 from sapi_sumo.data.policy import policy_summary
 from sapi_sumo.data.schema import SCHEMA_VERSION, SPLITS
 from sapi_sumo.horizon import HISTORY_STEPS
-from sapi_sumo.io import sha256_of
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,11 @@ class DatasetInfo:
     shards: dict[str, tuple[ShardInfo, ...]]  # split -> shards in manifest order
     counts: dict[str, Any]
     manifest: dict[str, Any]
+    verified: bool = True  # every shard's sha256 is checked before use (False: --no-verify)
+
+    @property
+    def manifest_path(self) -> Path:
+        return self.root / "manifest.json"
 
     @property
     def raster_hw(self) -> tuple[int, int]:
@@ -91,19 +99,22 @@ class DatasetInfo:
             "raster_shape": list(self.raster_shape),
             "metres_per_px": self.metres_per_px,
             "lra": self.lra,
+            "sha256_checked": self.verified,
         }
 
 
-def open_dataset(path: str | Path, *, verify_hashes: bool = False) -> DatasetInfo:
-    """Read `path/manifest.json` and check that every listed shard exists.
+def open_dataset(path: str | Path, *, verify: bool = True) -> DatasetInfo:
+    """Read `path/manifest.json` and check every listed shard: it exists, has the recorded
+    size and (unless `verify` is False) the recorded sha256.
 
     Args:
         path: dataset folder.
-        verify_hashes: also compare every shard's sha256 with the manifest (reads all bytes).
+        verify: compare every shard's sha256 with the manifest (reads each shard once per
+            process, integrity.py); False only logs that the check is skipped.
 
     Raises:
         ConfigError: missing folder or manifest, malformed JSON or fields, missing shard,
-            hash mismatch; the one-line message names the file.
+            size or hash mismatch; the one-line message names the file.
     """
     root = Path(path)
     manifest_path = root / "manifest.json"
@@ -140,23 +151,23 @@ def open_dataset(path: str | Path, *, verify_hashes: bool = False) -> DatasetInf
             shards={k: tuple(v) for k, v in shards.items()},
             counts=dict(manifest.get("counts", {})),
             manifest=manifest,
+            verified=verify,
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise ConfigError(
             f"{manifest_path}: malformed manifest ({type(exc).__name__}: {exc})"
         ) from None
+    if not verify:
+        warn_unverified(root)
     for split_shards in info.shards.values():
         for shard in split_shards:
-            check_shard_file(shard, manifest_path, verify_hash=verify_hashes)
+            check_shard_file(shard, manifest_path, verify_hash=verify)
     return info
 
 
-def check_shard_file(shard: ShardInfo, manifest_path: Path, *, verify_hash: bool = False) -> None:
-    """The shard exists with the size the manifest recorded (and, on demand, its sha256).
-
-    The size check is cheap and runs whenever a dataset is opened; the hash reads every byte
-    (`sapi-sumo verify`).
-    """
+def check_shard_file(shard: ShardInfo, manifest_path: Path, *, verify_hash: bool = True) -> None:
+    """The shard exists with the size the manifest recorded and, unless `verify_hash` is
+    False, its sha256 (computed once per process and file state, integrity.py)."""
     if not shard.path.is_file():
         raise ConfigError(f"{shard.path}: shard listed in {manifest_path} is missing")
     size = shard.path.stat().st_size
@@ -165,11 +176,8 @@ def check_shard_file(shard: ShardInfo, manifest_path: Path, *, verify_hash: bool
             f"{shard.path}: {size} bytes, {manifest_path} says {shard.bytes} (the shard was "
             "changed or truncated; rebuild the dataset)"
         )
-    if verify_hash and shard.sha256 and sha256_of(shard.path) != shard.sha256:
-        raise ConfigError(
-            f"{shard.path}: sha256 differs from {manifest_path} (the shard was changed; rebuild "
-            "the dataset)"
-        )
+    if verify_hash:
+        check_sha256(shard.path, shard.sha256, manifest_path)
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,9 +1,12 @@
 """Shards: one Parquet file of samples per simulation run, `DATA/<split>/<run_id>.parquet`.
 
-Writing: zstd, fixed row groups, dictionary-encoded label columns, under a temporary name
-renamed when complete (io.py). Reading: a shard is checked against the manifest (schema
-metadata, raster shape, row count) and decoded row group by row group into whole arrays
-(np.frombuffer on the raster column's data buffer), never sample by sample.
+Writing: zstd, fixed row groups, dictionary-encoded label columns, encoded in memory and
+hashed there (the sha256 is of the bytes just produced, recorded in a sidecar before the
+shard is renamed into place, integrity.py), then written under a temporary name renamed when
+complete (io.py). Reading: a shard is checked against the manifest (sha256 once per process,
+schema metadata, raster shape, row count) and decoded row group by row group into whole
+arrays (np.frombuffer on the raster column's data buffer), never sample by sample. A shard
+that does not decode is one line naming it (`corrupt or truncated shard`).
 """
 
 from __future__ import annotations
@@ -18,12 +21,13 @@ import pyarrow.parquet as pq
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.data.config import DatasetConfig
-from sapi_sumo.data.manifest import DatasetInfo, ShardInfo
+from sapi_sumo.data.integrity import bytes_sha256, write_sidecar
+from sapi_sumo.data.manifest import DatasetInfo, ShardInfo, check_shard_file
 from sapi_sumo.data.plan import Task
 from sapi_sumo.data.policy import shard_policy
 from sapi_sumo.data.schema import SPLITS, schema_metadata
 from sapi_sumo.horizon import FUTURE_STEPS, HISTORY_STEPS
-from sapi_sumo.io import atomic_write, sha256_of
+from sapi_sumo.io import atomic_write_bytes
 
 DICTIONARY_COLUMNS = (
     "split",
@@ -38,20 +42,36 @@ DICTIONARY_COLUMNS = (
 )
 
 
-def write_shard(path: Path, table: pa.Table, rows_per_group: int) -> None:
-    atomic_write(
-        path,
-        lambda tmp: pq.write_table(
-            table,
-            tmp,
-            compression="zstd",
-            row_group_size=rows_per_group,
-            use_dictionary=list(DICTIONARY_COLUMNS),
-        ),
+def encode_shard(table: pa.Table, rows_per_group: int) -> bytes:
+    """The Parquet bytes of a shard (the same bytes a write to a file gives)."""
+    sink = pa.BufferOutputStream()
+    pq.write_table(
+        table,
+        sink,
+        compression="zstd",
+        row_group_size=rows_per_group,
+        use_dictionary=list(DICTIONARY_COLUMNS),
     )
+    return sink.getvalue().to_pybytes()
 
 
-def shard_entry(task: Task, path: Path) -> dict:
+def land_shard_bytes(path: Path, data: bytes) -> str:
+    """Write shard bytes: their sha256 into the sidecar first, then the shard itself, each
+    atomically (a shard on disk always has its record); returns the sha256."""
+    digest = bytes_sha256(data)
+    write_sidecar(path, digest)
+    atomic_write_bytes(path, data)
+    return digest
+
+
+def write_shard(path: Path, table: pa.Table, rows_per_group: int) -> str:
+    """Write `table` as the shard at `path`; returns the sha256 of the bytes written."""
+    return land_shard_bytes(path, encode_shard(table, rows_per_group))
+
+
+def shard_entry(task: Task, path: Path, sha256: str) -> dict:
+    """The manifest entry of the shard at `path`, whose bytes have the sha256 `sha256` (the
+    digest of the bytes written, or the recorded one an existing shard was checked against)."""
     try:
         meta = pq.read_metadata(path)
         labels = pq.read_table(
@@ -71,7 +91,7 @@ def shard_entry(task: Task, path: Path) -> dict:
         "seed": info.seed,
         "rows": meta.num_rows,
         "bytes": path.stat().st_size,
-        "sha256": sha256_of(path),
+        "sha256": sha256,
         "junction_kind": (labels["junction_kind"].to_pylist() or [""])[0],
         "control": (labels["control"].to_pylist() or [""])[0],
         "movement": dict(sorted(Counter(labels["movement"].to_pylist()).items())),
@@ -115,12 +135,12 @@ def trim(entries: list[dict], config: DatasetConfig, root: Path, tasks: list[Tas
                 )
                 meta = dict(table.schema.metadata or {})
                 meta[b"rows_generated"] = str(gen).encode()
-                write_shard(
+                digest = write_shard(
                     path,
                     table.take(pa.array(rows)).replace_schema_metadata(meta),
                     config.rows_per_group,
                 )
-                entry = shard_entry(by_task[entry["path"]], path)
+                entry = shard_entry(by_task[entry["path"]], path, digest)
             out.append(entry)
     return out
 
@@ -143,7 +163,9 @@ def _corrupt(path: Path, exc: BaseException) -> ConfigError:
 
 
 def open_shard(info: DatasetInfo, shard: ShardInfo) -> pq.ParquetFile:
-    """Open a shard and check its schema metadata and row count against the manifest."""
+    """Open a shard and check it against the manifest: size and sha256 (unless the dataset
+    was opened with verify=False; hashed once per process), schema metadata, row count."""
+    check_shard_file(shard, info.manifest_path, verify_hash=info.verified)
     try:
         pf = pq.ParquetFile(shard.path)
         schema = pf.schema_arrow
@@ -251,7 +273,10 @@ def read_sample(dataset: DatasetInfo, split: str, index: int) -> dict:
     for shard in dataset.split_shards(split):
         if index < offset + shard.rows:
             open_shard(dataset, shard)
-            row = pq.read_table(shard.path).slice(index - offset, 1).to_pylist()[0]
+            try:
+                row = pq.read_table(shard.path).slice(index - offset, 1).to_pylist()[0]
+            except (pa.ArrowException, OSError) as exc:
+                raise _corrupt(shard.path, exc) from None
             row["raster"] = np.frombuffer(row["raster"], np.uint8).reshape(dataset.raster_shape)
             row["history_xy_m"] = np.reshape(row["history_xy_m"], (HISTORY_STEPS, 2))
             row["future_xy_m"] = np.reshape(row["future_xy_m"], (FUTURE_STEPS, 2))
@@ -266,8 +291,11 @@ def read_sample_raster(dataset: DatasetInfo, split: str, index: int) -> np.ndarr
     for shard in dataset.split_shards(split):
         if index < offset + shard.rows:
             open_shard(dataset, shard)
-            column = pq.read_table(shard.path, columns=["raster"]).column("raster")
-            raw = column[index - offset].as_py()
+            try:
+                column = pq.read_table(shard.path, columns=["raster"]).column("raster")
+                raw = column[index - offset].as_py()
+            except (pa.ArrowException, OSError) as exc:
+                raise _corrupt(shard.path, exc) from None
             return np.frombuffer(raw, dtype=np.uint8).reshape(dataset.raster_shape).copy()
         offset += shard.rows
     raise IndexError(f"sample {index} out of range for split {split!r} ({offset} samples)")
@@ -276,6 +304,8 @@ def read_sample_raster(dataset: DatasetInfo, split: str, index: int) -> np.ndarr
 __all__ = [
     "ARRAY_COLUMNS",
     "DICTIONARY_COLUMNS",
+    "encode_shard",
+    "land_shard_bytes",
     "open_shard",
     "read_group",
     "read_sample",

@@ -14,6 +14,11 @@ ranks, then to each rank's workers: every sample comes once per epoch across all
 the split depends only on (seed, epoch, world size, workers). Ranks may end an epoch with
 different batch counts; `steps_per_epoch()` is the largest, which every rank can compute.
 
+Every shard is checked against the manifest's sha256 before its first use (shards.open_shard,
+integrity.py): here, when the stream is made. The digests travel with the stream to the
+DataLoader workers, which re-check each shard's file state against them (a stat, no re-read),
+so a training hashes its shards once, not once per epoch or worker.
+
 `index` is a sample's position in its split: shards in manifest order, rows in file order.
 `shards.read_split_table(info, split, columns)` returns rows in that same order, so
 `table.take(batch["index"])` joins a batch to its metadata.
@@ -29,6 +34,7 @@ import pyarrow.parquet as pq
 import torch
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
+from sapi_sumo.data.integrity import known_digests, remember_digests
 from sapi_sumo.data.manifest import DatasetInfo
 from sapi_sumo.data.shards import open_shard, read_group
 
@@ -134,6 +140,8 @@ class ShardStream(IterableDataset):
                 self.units.append((shard_index, group, offset, rows))
                 offset += rows
         self.rows = offset
+        paths = {str(shard.path.resolve()) for shard in info.split_shards(split)}
+        self._digests = {k: v for k, v in known_digests().items() if k[0] in paths}
 
     def set_epoch(self, epoch: int) -> None:
         """Select the shuffle of `epoch` (call before iterating; workers see it at iter())."""
@@ -170,6 +178,7 @@ class ShardStream(IterableDataset):
         worker, num_workers = (
             (0, 1) if worker_info is None else (worker_info.id, worker_info.num_workers)
         )
+        remember_digests(self._digests)  # a spawned worker: the checks made in __init__
         units = self._worker_units(worker, num_workers)
         # rank 0 (and a single process) keeps the seeds it always had
         stream_id = worker + self.rank * num_workers

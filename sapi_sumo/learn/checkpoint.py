@@ -14,9 +14,9 @@ numbers, strings, None), so loading one runs no pickled code. Layout:
 
 from __future__ import annotations
 
+import io
 import os
 import random
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, cast
@@ -26,6 +26,7 @@ import torch
 from torch import nn
 
 from sapi_sumo.config import ConfigError
+from sapi_sumo.io import atomic_write_bytes
 from sapi_sumo.models.base import TrajectoryModel
 from sapi_sumo.models.registry import create_model
 
@@ -66,15 +67,12 @@ def restore_rng(state: Mapping[str, Any]) -> None:
 
 
 def _atomic_torch_save(obj: Any, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Serialise in memory, then write the bytes atomically (io.py): a full disk is then an
+    OSError naming the file (torch's own file writer says only "unexpected pos"), and the
+    temporary file has the name every command recognises and removes after a kill."""
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    atomic_write_bytes(path, buffer.getbuffer())
 
 
 def save_checkpoint(

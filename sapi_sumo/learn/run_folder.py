@@ -60,7 +60,9 @@ def _is_legacy_run(path: Path) -> bool:
     return isinstance(config, dict) and {"model", "train", "dataset"} <= set(config)
 
 
-RUN_FOLDER = FolderKind("run", RUN_FILES, _is_legacy_run)
+# `.checkpoint_last.pt.<random>.tmp`: the temporary name checkpoints had before they were
+# written through io.py; one left by a kill -9 is this tool's, removed by the next `train`
+RUN_FOLDER = FolderKind("run", RUN_FILES, _is_legacy_run, temp=(".checkpoint_*.pt.*.tmp",))
 
 
 def resolved_config(
@@ -142,7 +144,13 @@ def _check_resumable(path: Path, old: dict, resolved: dict) -> None:
 def same_run(old: dict, resolved: dict) -> bool:
     """The same model, training settings and dataset (whichever profile file named them)."""
     new = json.loads(json.dumps(resolved))
-    return all(old.get(k) == new.get(k) for k in ("model", "train", "dataset"))
+
+    def dataset(config: dict) -> dict:  # whether the shards' hashes were checked: not the run
+        return {k: v for k, v in (config.get("dataset") or {}).items() if k != "sha256_checked"}
+
+    return all(old.get(k) == new.get(k) for k in ("model", "train")) and dataset(old) == dataset(
+        new
+    )
 
 
 def _finished(checkpoint: Path) -> bool:

@@ -71,7 +71,7 @@ class Progress:
 
 
 def train(
-    data_dir: str | Path,
+    data_dir: str | Path | DatasetInfo,
     run_dir: str | Path,
     model_name: str,
     config: TrainConfig,
@@ -85,6 +85,8 @@ def train(
     """Train `model_name` on the train split of `data_dir`, validate on val; write `run_dir`.
 
     Args:
+        data_dir: the dataset folder (opened with every shard's sha256 checked), or a
+            dataset already opened (`open_dataset(path, verify=False)` for `--no-verify`).
         model_kwargs: extra create_model arguments (the profile's `[model]` table).
         resume: continue from run_dir/checkpoint_last.pt (same step, optimiser, RNG, shuffle);
             a run without a checkpoint starts from the beginning.
@@ -98,7 +100,7 @@ def train(
         training steps; NaN when it trained none). The same on every rank under torchrun.
     """
     run_dir = Path(run_dir)
-    dataset = open_dataset(data_dir)
+    dataset = data_dir if isinstance(data_dir, DatasetInfo) else open_dataset(data_dir)
     ranks = Ranks.from_env()
     ranks.check_batch(config.batch_size)
     device = ranks.device(resolve_device(config.device))

@@ -44,6 +44,7 @@ from sapi_sumo.io import (
     read_json,
     refuse_foreign,
     temp_path,
+    writing,
 )
 from sapi_sumo.learn.evaluate import evaluate_runs
 from sapi_sumo.learn.predict import constant_velocity_xy
@@ -212,7 +213,7 @@ def _replace_report(claim: FolderClaim, staging: Path) -> None:
 
 def write_report(
     run_dirs: Sequence[str | Path],
-    data_dir: str | Path,
+    data_dir: str | Path | DatasetInfo,
     report_dir: str | Path,
     split: str = "test",
     device: str = "auto",
@@ -229,7 +230,7 @@ def write_report(
     """
     if not run_dirs:
         raise ConfigError("no run folders to evaluate")
-    dataset = open_dataset(data_dir)
+    dataset = data_dir if isinstance(data_dir, DatasetInfo) else open_dataset(data_dir)
     target = Path(report_dir)
     check_writable_folder(target, REPORT_FOLDER)
     if target.is_dir() and any(target.iterdir()):
@@ -241,7 +242,9 @@ def write_report(
     results, all_preds = evaluate_runs(run_dirs, dataset, split, device, batch_size=batch_size)
     results.update(paper_table_i=PAPER_TABLE_I, renders={})
     entries = results["models"]
-    with claim_folder(target, REPORT_FOLDER) as claim:
+    # writing(): an OS error of a library writing into the staging folder (a full disk) names
+    # the report folder
+    with claim_folder(target, REPORT_FOLDER) as claim, writing(target):
         refuse_foreign(target, REPORT_FOLDER)
         tmp = temp_path(target / "staging")
         tmp.mkdir()
@@ -275,6 +278,13 @@ def write_report(
             (tmp / "results.md").write_text(markdown)
             (tmp / "index.html").write_text(report_html(safe, markdown, curves=curves))
             _replace_report(claim, tmp)
+        except OSError as exc:  # a full disk: name the report's file, not the staging one
+            shutil.rmtree(tmp, ignore_errors=True)
+            name = str(exc.filename or "")
+            if name.startswith(str(tmp)) and exc.errno is not None:
+                where = str(target) + name[len(str(tmp)) :]
+                raise OSError(exc.errno, exc.strerror, where) from exc
+            raise
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise

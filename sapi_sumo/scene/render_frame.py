@@ -18,6 +18,7 @@ import numpy as np
 from sapi_sumo.scene.frames import ego_to_world, to_canvas_px
 from sapi_sumo.scene.maps import read_map
 from sapi_sumo.scene.raster import RasterConfig, Rasteriser, box_corners
+from sapi_sumo.viz.grid import save_png
 
 ARRAY_KEYS = ("x_m", "y_m", "heading_rad", "speed_mps", "length_m", "width_m", "lane_pos_m")
 LIST_KEYS = ("lane_ids", "vclass")
@@ -85,11 +86,7 @@ def render_frame_png(
         (stacked, "E = stack"),
     ]
     image = np.hstack([_with_header(p, label) for p, label in panels])
-    out = Path(out_path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(out), image):
-        raise ValueError(f"could not write PNG {out}")
-    return out
+    return save_png(Path(out_path), image)  # atomic; a full disk names the file
 
 
 def _with_header(panel: np.ndarray, label: str) -> np.ndarray:

@@ -11,11 +11,13 @@ is used as it is; sumo/netreader.py reads them all.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import re
 import subprocess
 import tempfile
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -156,13 +158,44 @@ def remove_built_networks() -> int:
     return count
 
 
+# A network path as planned on another machine -> the local copy its bytes were shipped in
+# (a Ray task on a machine that shares no file system with the driver: data/builder.py).
+_COPIES: dict[str, Path] = {}
+
+
+@contextlib.contextmanager
+def network_copies(copies: Mapping[str, Path]) -> Iterator[None]:
+    """Within the block, `resolve_network(planned)` reads the local copy `copies[planned]`
+    (runs still record the planned path, `recorded_network`)."""
+    previous = dict(_COPIES)
+    _COPIES.update(copies)
+    try:
+        yield
+    finally:
+        _COPIES.clear()
+        _COPIES.update(previous)
+
+
+def names_a_file(network: str) -> bool:
+    """Whether `network` is a path to a network file (else the name of a shipped one)."""
+    return network.endswith(NET_SUFFIXES) or os.sep in network
+
+
 def resolve_network(network: str) -> Path:
     """A shipped network name (built on demand) or a path to an existing `.net.xml[.gz]`."""
-    if network.endswith(NET_SUFFIXES) or os.sep in network:
+    if network in _COPIES:
+        return _COPIES[network]
+    if names_a_file(network):
         path = Path(network)
         check_net_file(path)
         return path
     return build_network(network)
+
+
+def recorded_network(network: str, resolved: Path) -> str:
+    """The network file a run records: `resolved` (resolve_network's answer), or the
+    planned path when that was read from a shipped copy."""
+    return str(Path(network)) if network in _COPIES else str(resolved)
 
 
 def check_net_file(path: Path) -> None:
@@ -175,9 +208,12 @@ __all__ = [
     "NetworkInfo",
     "build_network",
     "check_net_file",
+    "names_a_file",
+    "network_copies",
     "network_info",
     "network_names",
     "network_stem",
+    "recorded_network",
     "remove_built_networks",
     "resolve_network",
 ]

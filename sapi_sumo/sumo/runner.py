@@ -30,10 +30,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from sapi_sumo.config import ConfigError, to_dict
-from sapi_sumo.io import FolderKind, temp_path
+from sapi_sumo.io import FolderKind, temp_path, writing
 from sapi_sumo.parallel import run_tasks
 from sapi_sumo.sumo.binaries import binary, sumo_version
-from sapi_sumo.sumo.build import resolve_network
+from sapi_sumo.sumo.build import recorded_network, resolve_network
 from sapi_sumo.sumo.closures import CLOSURE_SCHEMA, ClosureSchedule, closures_table
 from sapi_sumo.sumo.convert import sumo_pose_to_centre
 from sapi_sumo.sumo.demand import scenario_flows, write_routes
@@ -180,8 +180,13 @@ def run_simulation(spec: RunSpec, *, record: bool = True, overwrite: bool = Fals
     """Simulate one run and (if `record`) write its folder. Finished runs are skipped.
 
     With `overwrite` a finished run folder is replaced, but only one that holds nothing
-    except the files `run_simulation` writes (RUN_FILES).
+    except the files `run_simulation` writes (RUN_FILES). A full disk names the folder.
     """
+    with writing(spec.out_dir):
+        return _run_simulation(spec, record, overwrite)
+
+
+def _run_simulation(spec: RunSpec, record: bool, overwrite: bool) -> RunResult:
     if record and (spec.out_dir / "run.json").is_file() and not overwrite:
         return RunResult(spec.run_id, spec.out_dir, 0.0, 0, 0, 0, skipped=True)
     if record and spec.out_dir.exists():
@@ -222,7 +227,7 @@ def run_simulation(spec: RunSpec, *, record: bool = True, overwrite: bool = Fals
             "density_factor": spec.scenario.density_factor(spec.density)[1],
             "run_index": spec.run_index,
             "seed": spec.seed,
-            "network_file": str(net_path),
+            "network_file": recorded_network(spec.scenario.network, net_path),
             "sumo_version": sumo_version(),
             "sumo_options": [o if not o.startswith("/") else os.path.basename(o) for o in options],
             "vehicle_steps": rec.vehicle_steps,

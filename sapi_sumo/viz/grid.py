@@ -13,7 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sapi_sumo.io import atomic_write
+from sapi_sumo.io import atomic_write_bytes
 from sapi_sumo.viz.axes import (
     fit_text,
     put_text,
@@ -138,7 +138,8 @@ def save_png(path: str | os.PathLike[str], image: np.ndarray) -> Path:
 
     Raises:
         ValueError: the path does not end in .png, or the image is not uint8 (H, W[, 1|3]).
-        OSError: OpenCV could not encode or write the file.
+        ValueError: OpenCV could not encode the image.
+        OSError: the file could not be written (a full disk names the file).
     """
     target = Path(path)
     if target.suffix.lower() != ".png":
@@ -151,14 +152,13 @@ def save_png(path: str | os.PathLike[str], image: np.ndarray) -> Path:
         or array.size == 0
     ):
         raise ValueError(f"{target}: cannot save image of dtype {array.dtype}, shape {array.shape}")
-
-    def write(tmp: Path) -> None:
-        try:
-            written = cv2.imwrite(str(tmp), array)
-        except cv2.error as exc:
-            raise OSError(f"{target}: OpenCV could not write the PNG: {exc}") from exc
-        if not written:
-            raise OSError(f"{target}: OpenCV could not write the PNG (cv2.imwrite returned False)")
-
-    atomic_write(target, write)
+    # encoded in memory, written by Python: a full disk is an OSError with its errno and the
+    # file's name (cv2.imwrite only returns False)
+    try:
+        ok, encoded = cv2.imencode(".png", array)
+    except cv2.error as exc:
+        raise ValueError(f"{target}: OpenCV could not encode the PNG: {exc}") from exc
+    if not ok:
+        raise ValueError(f"{target}: OpenCV could not encode the PNG")
+    atomic_write_bytes(target, encoded.tobytes())
     return target
