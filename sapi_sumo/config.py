@@ -10,6 +10,7 @@ the CLI prints it and exits with status 2. Scenarios live in sumo/scenario.py.
 from __future__ import annotations
 
 import dataclasses
+import errno
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -40,6 +41,23 @@ def require(ok: bool, key: str, value: Any, problem: str) -> None:
     """Raise FieldError(key, value, problem) unless `ok`."""
     if not ok:
         raise FieldError(key, value, problem)
+
+
+def user_os_error(exc: OSError) -> bool:
+    """OS errors that are the user's or the machine's (a full disk, a file where a folder is
+    expected, no permission), reported in one line; others are bugs."""
+    return exc.errno in {
+        errno.ENOSPC,
+        errno.EDQUOT,
+        errno.EACCES,
+        errno.EPERM,
+        errno.EROFS,
+        errno.ENOTDIR,
+        errno.EISDIR,
+        errno.EEXIST,
+        errno.ENOENT,
+        errno.ENAMETOOLONG,
+    }
 
 
 class Interrupted(KeyboardInterrupt):

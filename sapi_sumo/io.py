@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from sapi_sumo.config import ConfigError
+from sapi_sumo.config import ConfigError, user_os_error
 
 MARKER = ".sapi-sumo.json"
 LOCK = ".lock"
@@ -356,23 +356,6 @@ def _mount_point(path: Path) -> Path | None:
         return folder
     except OSError:
         return None
-
-
-def user_os_error(exc: OSError) -> bool:
-    """OS errors that are the user's or the machine's (a full disk, a file where a folder is
-    expected, no permission), reported in one line; others are bugs."""
-    return exc.errno in {
-        errno.ENOSPC,
-        errno.EDQUOT,
-        errno.EACCES,
-        errno.EPERM,
-        errno.EROFS,
-        errno.ENOTDIR,
-        errno.EISDIR,
-        errno.EEXIST,
-        errno.ENOENT,
-        errno.ENAMETOOLONG,
-    }
 
 
 __all__ = [

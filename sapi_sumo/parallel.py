@@ -41,8 +41,7 @@ from multiprocessing.connection import Connection, wait
 from types import ModuleType
 from typing import Any
 
-from sapi_sumo.config import ConfigError, Terminated
-from sapi_sumo.io import user_os_error
+from sapi_sumo.config import ConfigError, Terminated, user_os_error
 
 log = logging.getLogger(__name__)
 BACKENDS = ("local", "ray")
@@ -91,7 +90,7 @@ def run_tasks(
     all cores locally, the whole cluster when joining one). A ConfigError raised by a task
     is re-raised as is; any other error stops the run and raises WorkerError with the
     worker's traceback. An OSError that is the machine's, not a bug (a full disk, no
-    permission: io.user_os_error), is re-raised as an OSError naming the errno and file.
+    permission: config.user_os_error), is re-raised as an OSError naming the errno and file.
     """
     if not tasks:
         return

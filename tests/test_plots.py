@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import math
 from pathlib import Path
 
@@ -213,7 +214,17 @@ def test_save_png_rejects_bad_input(tmp_path: Path, name: str, image: np.ndarray
 def test_save_png_failure_is_clear_and_leaves_nothing(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(vgrid.cv2, "imwrite", lambda *_: False)
-    with pytest.raises(OSError, match="chart.png"):
+    monkeypatch.setattr(vgrid.cv2, "imencode", lambda *_: (False, None))
+    with pytest.raises(ValueError, match="chart.png"):
         vgrid.save_png(tmp_path / "chart.png", np.zeros((4, 4, 3), np.uint8))
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.undo()
+
+    def full(self, data):  # a full disk: write(2) fails with ENOSPC, no file name
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Path, "write_bytes", full)
+    with pytest.raises(OSError, match="chart.png") as caught:
+        vgrid.save_png(tmp_path / "chart.png", np.zeros((4, 4, 3), np.uint8))
+    assert caught.value.errno == errno.ENOSPC and caught.value.filename.endswith("chart.png")
     assert list(tmp_path.iterdir()) == []

@@ -711,7 +711,7 @@ def test_a_full_disk_is_one_line_without_traceback(small_profile, tmp_path, caps
         capsys,
     )
     assert code == 1
-    one_line(err, "No space left on device")
+    one_line(err, tmp_path / "data", "no space left on device")
     assert not list((tmp_path / "data").glob("*/*.parquet"))
 
 
