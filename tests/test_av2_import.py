@@ -36,7 +36,7 @@ def imported(tmp_path_factory) -> dict[str, Path]:
 
 
 def test_an_import_is_a_dataset_folder(imported):
-    miami = open_dataset(imported["miami"], verify_hashes=True)
+    miami = open_dataset(imported["miami"])
     manifest = miami.manifest
     assert manifest["source"]["kind"] == "av2" and manifest["source"]["format"] == "sensor_log"
     assert manifest["source"]["ids"] == {"train": [MIAMI_DIR.name]}

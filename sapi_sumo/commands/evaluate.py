@@ -9,6 +9,8 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+from sapi_sumo.commands.options import add_verify_option
+
 HELP = "evaluate trained runs on a dataset's test split; writes a report folder"
 log = logging.getLogger(__name__)
 
@@ -28,6 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="a dataset (or run folders) of real tracks, or `miami` (the AV2 log of "
         "tests/data/av2): adds the data's realism against it to the report (realism/)",
     )
+    add_verify_option(p)
 
 
 def expand_runs(patterns: Sequence[str | Path]) -> list[Path]:
@@ -62,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     from sapi_sumo.report.build import write_report
 
     runs = expand_runs(args.runs)
-    dataset = open_dataset(args.data)
+    dataset = open_dataset(args.data, verify=not args.no_verify)
     report = args.report or Path("reports") / dataset.name
     with tempfile.TemporaryDirectory(prefix="sapi-realism-") as tmp:
         reference = args.reference
@@ -72,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
             reference = named_reference(reference, Path(tmp)) or reference
         results = write_report(
             runs,
-            args.data,
+            dataset,
             report,
             split=args.split,
             device=args.device,

@@ -88,12 +88,14 @@ def data_folder(args: argparse.Namespace) -> list[Path]:
 
 def train_one(args: argparse.Namespace, name: str, run_dir: Path) -> dict:
     """Train model `name` into `run_dir` with the profile's settings for that model."""
+    from sapi_sumo.data.manifest import open_dataset
     from sapi_sumo.learn.train import train
 
     profile, config, model_kwargs = model_settings(args, name)
+    datasets = [open_dataset(folder, verify=not args.no_verify) for folder in data_folder(args)]
     log.info("training %s -> %s", name, run_dir)
     return train(
-        data_folder(args),
+        datasets,
         run_dir,
         name,
         config,

@@ -74,7 +74,7 @@ class Progress:
 
 
 def train(
-    data_dir: str | Path | Sequence[str | Path],
+    data_dir: str | Path | DatasetInfo | Sequence[str | Path | DatasetInfo],
     run_dir: str | Path,
     model_name: str,
     config: TrainConfig,
@@ -88,7 +88,9 @@ def train(
     """Train `model_name` on the train split of `data_dir`, validate on val; write `run_dir`.
 
     Args:
-        data_dir: a dataset folder, or several trained on together (learn/train_data.py).
+        data_dir: a dataset folder (opened with every shard's sha256 checked) or a dataset
+            already opened (`open_dataset(path, verify=False)` for `--no-verify`), or several
+            of them trained on together (learn/train_data.py).
         model_kwargs: extra create_model arguments (the profile's `[model]` table).
         resume: continue from run_dir/checkpoint_last.pt (same step, optimiser, RNG, shuffle);
             a run without a checkpoint starts from the beginning.

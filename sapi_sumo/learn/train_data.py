@@ -42,13 +42,14 @@ INIT_CHECKPOINT = "checkpoint_best.pt"
 
 
 def open_datasets(
-    data: str | Path | Sequence[str | Path], config: TrainConfig
+    data: str | Path | DatasetInfo | Sequence[str | Path | DatasetInfo], config: TrainConfig
 ) -> list[DatasetInfo]:
-    """The datasets of a run, checked to fit together and to the weights."""
-    paths = [data] if isinstance(data, str | Path) else list(data)
-    if not paths:
+    """The datasets of a run (folders are opened with every shard's sha256 checked; a
+    DatasetInfo is taken as opened), checked to fit together and to the weights."""
+    items = [data] if isinstance(data, str | Path | DatasetInfo) else list(data)
+    if not items:
         raise ConfigError("--data: no dataset folder")
-    datasets = [open_dataset(p) for p in paths]
+    datasets = [d if isinstance(d, DatasetInfo) else open_dataset(d) for d in items]
     first = datasets[0]
     for other in datasets[1:]:
         same_px = math.isclose(other.metres_per_px, first.metres_per_px) or (
