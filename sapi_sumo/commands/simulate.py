@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     from sapi_sumo.io import claim_folder
     from sapi_sumo.parallel import check_workers
     from sapi_sumo.progress import progress
-    from sapi_sumo.sumo.build import check_net_file, resolve_network
+    from sapi_sumo.sumo.build import check_net_file
     from sapi_sumo.sumo.runner import TRACKS_FOLDER, check_scenario, run_many
     from sapi_sumo.sumo.scenario import generic_scenario, load_scenario, scenario_names
 
@@ -83,8 +83,10 @@ def run(args: argparse.Namespace) -> int:
         scenarios = [load_scenario(n) for n in names]
     specs = run_specs(scenarios, args.density, args.runs, args.duration_s, args.out)
     workers = check_workers(args.workers)
-    for network in sorted({s.scenario.network for s in specs}):
-        resolve_network(network)  # a broken network fails before anything is written
+    for scenario in sorted(
+        {s.scenario.name: s.scenario for s in specs}.values(), key=lambda s: s.network
+    ):
+        scenario.net_path()  # a broken network fails before anything is written
     for scenario in {s.scenario.name: s.scenario for s in specs}.values():
         check_scenario(scenario)  # closures and signal programmes against the network
     with claim_folder(args.out, TRACKS_FOLDER) as claim:

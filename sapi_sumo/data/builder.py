@@ -27,7 +27,14 @@ from pathlib import Path
 from sapi_sumo.config import ConfigError, Interrupted, Terminated, replace, to_dict
 from sapi_sumo.data.config import DatasetConfig
 from sapi_sumo.data.manifest import build_manifest
-from sapi_sumo.data.plan import NETWORKS, Task, plan, prepare_networks, split_networks
+from sapi_sumo.data.plan import (
+    NETWORKS,
+    Task,
+    behaviours,
+    plan,
+    prepare_networks,
+    split_networks,
+)
 from sapi_sumo.data.policy import apply_policy
 from sapi_sumo.data.samples import samples_table
 from sapi_sumo.data.schema import SPLITS
@@ -43,7 +50,6 @@ from sapi_sumo.io import (
 from sapi_sumo.parallel import check_backend, check_workers, run_tasks
 from sapi_sumo.progress import progress
 from sapi_sumo.sumo.binaries import sumo_version
-from sapi_sumo.sumo.build import resolve_network
 from sapi_sumo.sumo.family_net import MEMBER_FILES
 from sapi_sumo.sumo.runner import RUN_FILES, check_scenario, run_simulation
 
@@ -152,9 +158,10 @@ def build_dataset(
     resolved = {"dataset": to_dict(config), "profile": profile}
     tasks = plan(config, root)
     workers = check_workers(workers if workers is not None else (config.workers or None))
-    for network in sorted({t.scenario.network for t in tasks if t.network_job is None}):
-        resolve_network(network)  # a broken network fails here, before the folder is touched
-    for scenario in {t.scenario.name: t.scenario for t in tasks if t.network_job is None}.values():
+    given = {t.scenario.name: t.scenario for t in tasks if t.network_job is None}
+    for scenario in sorted(given.values(), key=lambda s: (s.network, s.name)):
+        scenario.net_path()  # a broken network fails here, before the folder is touched
+    for scenario in given.values():
         check_scenario(scenario)  # closures and signal programmes against the network
     t0 = time.perf_counter()
     with claim_folder(root, DATASET_FOLDER, scratch=("config.json",)) as claim:
@@ -182,7 +189,13 @@ def build_dataset(
         if config.max_samples:
             entries = trim(entries, config, root, tasks)
         manifest = build_manifest(
-            name or root.name, config, resolved, entries, sumo_version(), split_networks(tasks)
+            name or root.name,
+            config,
+            resolved,
+            entries,
+            sumo_version(),
+            split_networks(tasks),
+            behaviours(tasks),
         )
         atomic_write_json(root / "manifest.json", manifest)
     log.info(

@@ -7,9 +7,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from sapi_sumo.config import dataclass_from_table, require
+from sapi_sumo.config import ConfigError, FieldError, dataclass_from_table, require
 from sapi_sumo.data.schema import SPLITS, RasterShape
 from sapi_sumo.scene.lra import LRA_MODES
+from sapi_sumo.sumo.behaviour import load_behaviour
 
 
 @dataclass(frozen=True)
@@ -52,9 +53,18 @@ class DatasetConfig:
     # Right of way in the LRA (issue 12): "static" = the paper's (today's bytes), "signal" =
     # channel 0 cut at red lights, "signal_channel" = a third channel with the signal state.
     lra: str = "static"
+    # How people drive and what scenes hold (issue 23): a preset of scenarios/behaviour/ (or
+    # a TOML path) for every run; "" = each scenario's or family's own (sumo_default unless
+    # it names one). sumo_default keeps the bytes of datasets made before presets existed.
+    behaviour: str = ""
 
     def __post_init__(self) -> None:
         require(self.lra in LRA_MODES, "lra", self.lra, f"must be one of {list(LRA_MODES)}")
+        if self.behaviour:
+            try:
+                load_behaviour(self.behaviour)
+            except ConfigError as exc:
+                raise FieldError("behaviour", self.behaviour, str(exc).split(": ", 1)[-1]) from None
         for key in ("duration_s", "max_distance_to_junction_m", "metres_per_px", "d_m"):
             require(getattr(self, key) > 0, key, getattr(self, key), "must be > 0")
         require(self.warmup_s >= 0, "warmup_s", self.warmup_s, "must be >= 0")

@@ -183,12 +183,15 @@ def build_manifest(
     entries: list[dict],
     sumo_version: str,
     intersections: dict | None = None,
+    behaviour: dict | None = None,
 ) -> dict:
     """The manifest of a dataset from its shards' entries (`shards.shard_entry`).
 
     `intersections` (plan.split_networks) is recorded when the dataset has something to say
     about its networks: split by intersection, family members or city crops; the sample
     policy's settings and counts when it has one. The default dataset's manifest has neither.
+    `behaviour` (plan.behaviours): every behaviour preset the runs used, with its settings
+    (its [perception] noise included), and which scenario used which.
     """
     entries = sorted(entries, key=lambda e: (SPLITS.index(e["split"]), e["run_id"]))
     counts: dict[str, Counter] = {
@@ -217,6 +220,7 @@ def build_manifest(
         "metres_per_px": config.metres_per_px,
         "d_m": config.d_m,
         "lra": config.lra,
+        "behaviour": behaviour or {},
         "config": resolved,
         "versions": {
             "sapi_sumo": sapi_sumo.__version__,

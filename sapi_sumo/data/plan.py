@@ -29,6 +29,7 @@ from sapi_sumo.config import ConfigError, replace, to_dict
 from sapi_sumo.data.config import DatasetConfig
 from sapi_sumo.data.schema import SPLITS
 from sapi_sumo.parallel import run_tasks
+from sapi_sumo.sumo.behaviour import load_behaviour
 from sapi_sumo.sumo.build import check_net_file, network_stem
 from sapi_sumo.sumo.citynet import (
     SelectRule,
@@ -59,11 +60,12 @@ class NetworkJob:
     source: str = ""  # import: the .osm; crop: the network cropped
     junction: Any = None  # crop: the sumo.intersections.Intersection at the centre
     radius_m: float = 0.0
+    options: tuple[str, ...] = ()  # member: the behaviour's netconvert options
 
     def build(self) -> Path:
         if self.kind == "member":
             assert self.member is not None
-            return build_member(self.member, self.out.parent)
+            return build_member(self.member, self.out.parent, self.options)
         if self.kind == "import":  # deterministic: built once
             return self.out if self.out.is_file() else import_osm(Path(self.source), self.out)
         return crop_network(Path(self.source), self.junction, self.radius_m, self.out)
@@ -97,6 +99,7 @@ class Task:
 def plan(config: DatasetConfig, root: Path) -> list[Task]:
     """Every run of the dataset with its split (deterministic in the config)."""
     sources = _sources(config, Path(root))
+    behaviour = load_behaviour(config.behaviour) if config.behaviour else None
     tasks = []
     for s, job, group in sources:
         s = replace(
@@ -105,6 +108,7 @@ def plan(config: DatasetConfig, root: Path) -> list[Task]:
             duration_s=config.duration_s,
             runs_per_density=config.runs_per_density,
             seed=s.seed + config.seed - 1,
+            behaviour=behaviour or s.behaviour,
         )
         for density in config.densities:
             label, _factor = s.density_factor(density)
@@ -145,12 +149,14 @@ def _sources(config: DatasetConfig, root: Path) -> list[Source]:
 
 def _member_sources(config: DatasetConfig, nets: Path) -> list[Source]:
     family = load_family(config.family)
+    behaviour = load_behaviour(config.behaviour) if config.behaviour else family.behaviour
     out: list[Source] = []
     for seed in range(config.first_member, config.first_member + config.members):
         member = sample_member(family, seed)
         path = member_net_path(nets / member.member_id, member)
-        job = NetworkJob("member", path, member=member)
-        out.append((member_scenario(member, path), job, member.member_id))
+        options = behaviour.netconvert_options()
+        job = NetworkJob("member", path, member=member, options=options)
+        out.append((member_scenario(member, path, behaviour), job, member.member_id))
     if not out:
         raise ConfigError(f"dataset.members: {config.members}: a family needs members >= 1")
     return out
@@ -308,6 +314,24 @@ def split_networks(tasks: list[Task]) -> dict[str, Any]:
     return out
 
 
+def behaviours(tasks: list[Task]) -> dict[str, Any]:
+    """What the manifest says about behaviour: each preset's settings, by name, and the
+    preset of every scenario (family members: of the whole family)."""
+    presets = {t.scenario.behaviour.name: t.scenario.behaviour for t in tasks}
+    by_scenario = {
+        (
+            t.network_job.member.family
+            if t.network_job and t.network_job.member
+            else t.scenario.name
+        ): t.scenario.behaviour.name
+        for t in tasks
+    }
+    return {
+        "presets": {name: to_dict(b) for name, b in sorted(presets.items())},
+        "scenarios": dict(sorted(by_scenario.items())),
+    }
+
+
 def split_counts(n_runs: int, fractions: tuple[float, ...]) -> list[int]:
     """Runs per split for `n_runs` runs: cumulative fractions rounded (5 runs at 60/20/20:
     3/1/1); a split with a positive fraction that would get no run takes one from the
@@ -337,6 +361,7 @@ __all__ = [
     "NETWORKS",
     "NetworkJob",
     "Task",
+    "behaviours",
     "network_jobs",
     "plan",
     "prepare_networks",

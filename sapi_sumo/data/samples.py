@@ -19,7 +19,8 @@ from sapi_sumo.data.windows import find_windows
 from sapi_sumo.horizon import HISTORY_STEPS, STEP_S
 from sapi_sumo.scene.frames import world_to_ego_batch
 from sapi_sumo.scene.raster import RasterConfig, Rasteriser
-from sapi_sumo.sumo.build import network_info, network_names, network_stem, resolve_network
+from sapi_sumo.sumo.build import network_info, network_names, network_stem
+from sapi_sumo.sumo.drivers import NON_TARGET_CLASSES
 from sapi_sumo.sumo.intersections import (
     centres_xy_m,
     control_label,
@@ -35,7 +36,7 @@ def samples_table(task: Task) -> pa.Table:
     spec = task.spec
     run = read_run(spec.out_dir)
     meta, cols = run.meta, run.columns
-    graph = read_lane_graph(resolve_network(task.scenario.network))
+    graph = read_lane_graph(task.scenario.net_path())
     intersections = find_intersections(graph, vclass="passenger")  # a driver's legs
     junction_xy = centres_xy_m(intersections)
     internal_direction = internal_directions(graph, intersections)
@@ -46,6 +47,8 @@ def samples_table(task: Task) -> pa.Table:
         run.taint_times,
         stride_steps=cfg.stride_steps,
         max_distance_m=cfg.max_distance_to_junction_m,
+        target=~np.isin(cols["vclass"], NON_TARGET_CLASSES),
+        parked_until=meta.get("parked"),
     )
     k = len(windows.rows)
     raster_cfg = RasterConfig(

@@ -30,8 +30,10 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from sapi_sumo.config import ConfigError
+from sapi_sumo.data.perception import observe
 from sapi_sumo.horizon import STEP_S
 from sapi_sumo.scene.maps import run_network_file
+from sapi_sumo.sumo.behaviour import Perception
 from sapi_sumo.sumo.closures import closed_at
 
 STRING_COLUMNS = ("vehicle_id", "vclass", "vtype", "lane_id", "edge_id")
@@ -85,21 +87,44 @@ def record_period_s(meta: dict[str, Any]) -> float:
     return float(meta.get("scenario", {}).get("record_period_s", STEP_S))
 
 
-def read_run(run_dir: str | Path, step_s: float = STEP_S) -> RecordedRun:
+def run_perception(meta: dict[str, Any]) -> Perception:
+    """The observation noise of a run (its behaviour's [perception]; exact if it has none)."""
+    table = meta.get("scenario", {}).get("behaviour", {}).get("perception") or {}
+    return Perception(**table)
+
+
+def read_run(run_dir: str | Path, step_s: float = STEP_S, *, observed: bool = True) -> RecordedRun:
     """Tracks, events and run.json of one run folder, every `step_s` (the sample step; the
-    AV2 export asks for 0.1 s, which needs a run recorded at least that often)."""
+    AV2 export asks for 0.1 s, which needs a run recorded at least that often).
+
+    `observed`: positions and headings as the run's perception saw them (data/perception.py;
+    drawn at the recorded period, then subsampled); False: SUMO's exact states.
+    """
     folder = Path(run_dir)
     meta = read_run_meta(folder)
-    tracks = at_sample_step(_read_table(folder / "tracks.parquet"), record_period_s(meta), step_s)
+    table = _read_table(folder / "tracks.parquet")
+    perception = run_perception(meta)
+    if observed and perception.active:
+        exact = _columns(table.select(["time_s", "vehicle_id", "x_m", "y_m", "heading_rad"]))
+        noisy = observe(exact, perception, int(meta.get("seed", 0)))
+        for name in ("x_m", "y_m", "heading_rad"):
+            table = table.set_column(
+                table.schema.get_field_index(name), name, pa.array(noisy[name])
+            )
+    columns = _columns(at_sample_step(table, record_period_s(meta), step_s))
     events = _read_table(folder / "events.parquet").to_pydict()
-    columns = {}
-    for name in tracks.schema.names:
-        values = tracks[name].to_numpy(zero_copy_only=False)
-        columns[name] = values.astype(str) if name in STRING_COLUMNS else values
     taint: dict[str, list[float]] = {}
     for t, v in zip(events["time_s"], events["vehicle_id"], strict=True):
         taint.setdefault(v, []).append(t)
     return RecordedRun(folder, columns, {k: np.asarray(v) for k, v in taint.items()}, meta)
+
+
+def _columns(table: pa.Table) -> dict[str, np.ndarray]:
+    columns = {}
+    for name in table.schema.names:
+        values = table[name].to_numpy(zero_copy_only=False)
+        columns[name] = values.astype(str) if name in STRING_COLUMNS else values
+    return columns
 
 
 def read_right_of_way(
@@ -177,6 +202,7 @@ __all__ = [
     "read_run",
     "read_run_meta",
     "record_period_s",
+    "run_perception",
     "vehicles_at",
     "vehicles_at_times",
 ]

@@ -5,6 +5,8 @@ Pure numpy over one run's tracks table: no SUMO, no rasters. A window is kept wh
   any gap, starts a new segment),
 - no teleport or collision of that vehicle happens between its first and last step,
 - its last history position lies within `max_distance_m` of an intersection centre,
+- its vehicle may be a target (`target`: cyclists and pedestrians are traffic only) and is
+  not parked throughout it (`parked_until`: a parked car is a target once it pulls out),
 and windows of one vehicle start every `stride_steps` records.
 
 Labels come from the simulator, not from the trajectory's shape:
@@ -46,6 +48,8 @@ def find_windows(
     stride_steps: int,
     max_distance_m: float,
     stop_speed_mps: float = 0.5,
+    target: np.ndarray | None = None,
+    parked_until: Mapping[str, float | None] | None = None,
 ) -> Windows:
     """Windows of a run.
 
@@ -54,6 +58,8 @@ def find_windows(
     junction_xy_m: (J, 2) centres of the network's intersections.
     internal_direction: internal lane id of an intersection -> SUMO connection dir (s, l, r, t).
     taint_times: vehicle id -> times (s) of its teleports and collisions.
+    target: (N,) bool, records whose vehicle may be a target (None: every one).
+    parked_until: vehicle id -> the time it pulls out of its parking space (None: never).
     """
     vid = np.asarray(tracks["vehicle_id"]).astype(str)
     time_s = np.asarray(tracks["time_s"], dtype=np.float64)
@@ -98,6 +104,13 @@ def find_windows(
     first = np.concatenate(starts) if starts else np.zeros(0, dtype=np.int64)
     last_hist = first + HISTORY_STEPS - 1
     keep = dist[last_hist] <= max_distance_m
+    if target is not None:
+        keep &= np.asarray(target, dtype=bool)[order][first]
+    for k in np.flatnonzero(keep) if parked_until else ():
+        if vid_sorted[first[k]] in parked_until:
+            leaves = parked_until[vid_sorted[first[k]]]
+            if leaves is None or leaves >= t_sorted[first[k] + WINDOW_STEPS - 1]:
+                keep[k] = False  # parked throughout the window
     # drop windows touching a teleport or collision of the target
     for k in np.flatnonzero(keep):
         times = taint_times.get(vid_sorted[first[k]])

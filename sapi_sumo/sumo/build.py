@@ -89,22 +89,39 @@ def _sources(name: str) -> list[Path]:
     ]
 
 
-def _sources_digest(sources: list[Path]) -> str:
+def _sources_digest(sources: list[Path], extra: tuple[str, ...] = ()) -> str:
     h = hashlib.sha256()
     for path in sources:
         h.update(path.name.encode())
         h.update(path.read_bytes())
     h.update(" ".join(NETCONVERT_OPTIONS).encode())
+    if extra:  # the default build's digest stays what it was before variants existed
+        h.update(" ".join(extra).encode())
     return h.hexdigest()
 
 
-def build_network(name: str, *, force: bool = False) -> Path:
-    """Build `networks/<name>/<name>.net.xml` from its plain XML; returns the net path."""
+def variant_name(extra: tuple[str, ...]) -> str:
+    """The name part of a network built with extra netconvert options: "" without any, else
+    the options without dashes and prefixes, e.g. `limit-turn-speed-2.8`."""
+    words = [o.lstrip("-").split(".")[-1] if o.startswith("--") else o for o in extra]
+    return re.sub(r"[^A-Za-z0-9.+-]", "_", "-".join(words))
+
+
+def built_network_path(name: str, extra: tuple[str, ...] = ()) -> Path:
+    """`networks/<name>/<name>.net.xml`, or `<name>.<variant>.net.xml` for extra options (a
+    behaviour preset's turn-speed limit): each variant is built and cached on its own."""
+    variant = variant_name(extra)
+    return NETWORKS_DIR / name / (f"{name}.{variant}.net.xml" if variant else f"{name}.net.xml")
+
+
+def build_network(name: str, extra: tuple[str, ...] = (), *, force: bool = False) -> Path:
+    """Build a shipped network from its plain XML (with `extra` netconvert options, into
+    its own variant file); returns the net path."""
     network_info(name)  # unknown names fail here, with the list of known ones
     sources = _sources(name)
-    out = NETWORKS_DIR / name / f"{name}.net.xml"
+    out = built_network_path(name, extra)
     stamp = out.with_suffix(".sha256")
-    digest = _sources_digest(sources)
+    digest = _sources_digest(sources, extra)
     if not force and out.is_file() and stamp.is_file() and stamp.read_text().strip() == digest:
         return out
     if out.exists() and not stamp.is_file():
@@ -117,7 +134,7 @@ def build_network(name: str, *, force: bool = False) -> Path:
     with tempfile.TemporaryDirectory(dir=out.parent, prefix=f".{name}.tmp-") as work:
         tmp = Path(work) / out.name
         proc = subprocess.run(
-            args + ["-o", str(tmp), *NETCONVERT_OPTIONS], capture_output=True, text=True
+            args + ["-o", str(tmp), *NETCONVERT_OPTIONS, *extra], capture_output=True, text=True
         )
         if proc.returncode != 0:
             first = (proc.stderr or proc.stdout).strip().splitlines()
@@ -144,25 +161,28 @@ def network_stem(network: str | Path) -> str:
 
 
 def remove_built_networks() -> int:
-    """Delete every `networks/<name>/<name>.net.xml` this tool built (it has its stamp)."""
+    """Delete every `networks/<name>/<name>[.<variant>].net.xml` this tool built (it has its
+    stamp)."""
     count = 0
     for name in network_names():
-        out = NETWORKS_DIR / name / f"{name}.net.xml"
-        stamp = out.with_suffix(".sha256")
-        if out.is_file() and stamp.is_file():
-            out.unlink()
-            stamp.unlink()
-            count += 1
+        for out in sorted((NETWORKS_DIR / name).glob(f"{name}*.net.xml")):
+            stamp = out.with_suffix(".sha256")
+            if out.is_file() and stamp.is_file():
+                out.unlink()
+                stamp.unlink()
+                count += 1
     return count
 
 
-def resolve_network(network: str) -> Path:
-    """A shipped network name (built on demand) or a path to an existing `.net.xml[.gz]`."""
+def resolve_network(network: str, extra: tuple[str, ...] = ()) -> Path:
+    """A shipped network name (built on demand, with `extra` netconvert options into its own
+    variant file) or a path to an existing `.net.xml[.gz]`, used as it is: the networks a
+    dataset builds (family members) take the options when they are built (family_net.py)."""
     if network.endswith(NET_SUFFIXES) or os.sep in network:
         path = Path(network)
         check_net_file(path)
         return path
-    return build_network(network)
+    return build_network(network, extra)
 
 
 def check_net_file(path: Path) -> None:
@@ -174,10 +194,12 @@ __all__ = [
     "NETCONVERT_OPTIONS",
     "NetworkInfo",
     "build_network",
+    "built_network_path",
     "check_net_file",
     "network_info",
     "network_names",
     "network_stem",
     "remove_built_networks",
     "resolve_network",
+    "variant_name",
 ]

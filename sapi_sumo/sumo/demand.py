@@ -16,15 +16,17 @@ junction, U-turns only where no other way goes on, optionally with a demand peak
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from sapi_sumo.config import ConfigError
+from sapi_sumo.sumo.drivers import drivers, vtype_lines
 from sapi_sumo.sumo.intersections import find_intersections, movement_of_direction
 from sapi_sumo.sumo.netreader import LaneGraph, read_lane_graph
+from sapi_sumo.sumo.parking import ParkingPlan, parking_plan
 from sapi_sumo.sumo.scenario import Scenario
 
 
@@ -231,25 +233,28 @@ def _has_real_outgoing(graph: LaneGraph, edge) -> bool:
     return any(graph.edges[e].to_node != edge.from_node for e, _ in edge.outgoing)
 
 
-def write_routes(path: Path, scenario: Scenario, flows: list[Flow], end_s: float) -> None:
-    """Write the vehicle-type mix and the flows as a SUMO route file."""
+def write_routes(
+    path: Path,
+    scenario: Scenario,
+    flows: list[Flow],
+    end_s: float,
+    seed: int = 0,
+    extra: Sequence[str] = (),
+) -> None:
+    """Write the drivers (the vehicle-type mix under the scenario's behaviour, drawn with
+    `seed`: sumo/drivers.py), `extra` route-file lines (parked vehicles) and the flows."""
     lines = [
         '<?xml version="1.0" encoding="UTF-8"?>',
         "<routes>",
         '    <vTypeDistribution id="mix">',
+        *vtype_lines(scenario.vehicles, scenario.behaviour, seed),
+        "    </vTypeDistribution>",
     ]
-    for v in scenario.vehicles:
-        lines.append(
-            f'        <vType id={quoteattr(v.name)} vClass="{v.vclass}" probability="{v.share:g}" '
-            f'length="{v.length_m:g}" width="{v.width_m:g}" maxSpeed="{v.max_speed_mps:g}" '
-            f'accel="{v.accel_mps2:g}" decel="{v.decel_mps2:g}" sigma="{v.sigma:g}" '
-            f'minGap="{v.min_gap_m:g}" speedDev="0.1"/>'
-        )
-    lines.append("    </vTypeDistribution>")
     routes = list(dict.fromkeys(f.route for f in flows if f.route))
     route_id = {route: f"r{k}" for k, route in enumerate(routes)}
     for route in routes:
         lines.append(f'    <route id="{route_id[route]}" edges={quoteattr(" ".join(route))}/>')
+    lines += extra  # vehicles departing at 0 (parked ones) come before the flows
     for f in flows:
         if f.vehicles_per_hour <= 0:
             continue
@@ -267,3 +272,26 @@ def write_routes(path: Path, scenario: Scenario, flows: list[Flow], end_s: float
         )
     lines.append("</routes>")
     path.write_text("\n".join(lines) + "\n")
+
+
+def write_run_demand(
+    scenario: Scenario, density: str, seed: int, net_path: Path, routes_path: Path
+) -> ParkingPlan:
+    """One run's route file: its drivers, its parked vehicles (a family member with kerb
+    parking, sumo/parking.py) and its flows; returns the parking plan."""
+    s = scenario
+    _label, factor = s.density_factor(density)
+    end_s = s.warmup_s + s.duration_s
+    flows = scenario_flows(s, net_path, factor, seed)
+    plan = ParkingPlan()
+    if s.member.get("parking"):
+        routes: dict[str, list] = {}
+        for f in flows:
+            if f.route:
+                routes.setdefault(f.from_edge, []).append((f.route, f.vehicles_per_hour))
+        mix = drivers(s.vehicles, s.behaviour, seed)
+        cars = [d.type_id for d in mix if d.vclass == "passenger"]
+        graph = read_lane_graph(net_path)
+        plan = parking_plan(s.member["parking"], graph, routes, cars, seed, end_s)
+    write_routes(routes_path, s, flows, end_s, seed, plan.vehicle_lines)
+    return plan

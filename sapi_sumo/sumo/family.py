@@ -17,11 +17,12 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from sapi_sumo.config import to_dict
+from sapi_sumo.sumo.behaviour import Behaviour
 from sapi_sumo.sumo.family_file import (
     CONTROL_KINDS,
     LEFT_MODES,
@@ -88,6 +89,8 @@ class Member:
     control: ControlSpec
     peak: Mapping[str, float]  # {} or gain, at (share of the recorded time), width_s
     vehicles: str  # scenario whose vehicle mix and timing the member's runs use
+    # {} or {"legs": {leg index: occupancy}, "mean_stay_s": ...}: kerb parking (parking.py)
+    parking: Mapping[str, Any] = field(default_factory=dict)
 
 
 def member_id(family: str, seed: int) -> str:
@@ -170,7 +173,27 @@ def sample_member(family: Family, seed: int) -> Member:
         control=control,
         peak=peak,
         vehicles=str(traffic["vehicles"].sample(rng)),
+        parking=_parking(family, seed, legs),
     )
+
+
+def _parking(family: Family, seed: int, legs: Sequence[LegSpec]) -> dict[str, Any]:
+    """Which approaches have a kerb parking strip and how full it is. Drawn from a random
+    stream of its own, so that members of a family without parking are what they were."""
+    rng = random.Random(f"{family.name}/{seed}/parking")
+    share = float(family.dist("geometry", "parking_share").sample(rng))
+    if share <= 0:
+        return {}
+    occupancy = family.dist("traffic", "parking_occupancy")
+    chosen = {
+        str(leg.index): float(occupancy.sample(rng))
+        for leg in legs
+        if rng.random() < share and not leg.bus_lane
+    }
+    if not chosen:
+        return {}
+    stay = float(family.dist("traffic", "parking_mean_stay_s").sample(rng))
+    return {"legs": chosen, "mean_stay_s": stay}
 
 
 def _angles(n_legs: int, geo, offset_t) -> tuple[list[float], list[int], str]:
@@ -307,11 +330,14 @@ def _control(family: Family, rng: random.Random, n_legs: int) -> ControlSpec:
     )
 
 
-def member_scenario(member: Member, net_path: Path) -> Scenario:
+def member_scenario(member: Member, net_path: Path, behaviour: Behaviour | None = None) -> Scenario:
     """The scenario of a member's runs: the timing, vehicle mix and density levels of
     scenario `member.vehicles`, the member's demand per leg (its approach edge `L<i>_in0`),
-    turning shares and peak, and its parameters (recorded in run.json)."""
+    turning shares and peak, and its parameters (recorded in run.json); `behaviour` (the
+    family's or the dataset's) replaces that scenario's."""
     base = load_scenario(member.vehicles)
+    if behaviour is not None:
+        base = replace(base, behaviour=behaviour)
     sources = {
         f"L{leg.index}_in0": {"vehicles_per_hour": leg.vehicles_per_hour, "turns": dict(leg.turns)}
         for leg in member.legs

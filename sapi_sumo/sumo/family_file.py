@@ -7,7 +7,9 @@ A family file has three tables, [geometry], [control] and [traffic]; every key i
 - `{ choices = [...], weights = [...] }`: a weighted choice (weights optional);
 - a key ending in `_share`: the probability (0..1) that a leg, road or member has the feature.
 Unknown tables and keys, and values no member could be built from, are ConfigErrors naming
-the file and the key. sumo/family.py samples members from a parsed Family.
+the file and the key. sumo/family.py samples members from a parsed Family. An optional
+`behaviour = "<preset>"` (or a [behaviour] table, sumo/behaviour.py) sets how the members'
+drivers drive; a dataset's `behaviour` overrides it.
 """
 
 from __future__ import annotations
@@ -15,11 +17,12 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from sapi_sumo.config import SCENARIOS_DIR, ConfigError, err, load_toml
+from sapi_sumo.sumo.behaviour import Behaviour, behaviour_from, default_behaviour
 
 FAMILIES_DIR = SCENARIOS_DIR / "families"
 CONTROL_KINDS = ("fixed", "actuated", "priority", "allway_stop", "right_before_left")
@@ -55,6 +58,8 @@ FAMILY_DEFAULTS: dict[str, dict[str, Any]] = {
         "curved_share": 0.3,
         "curve_deg": [-45.0, 45.0],
         "bus_lane_share": 0.12,
+        # kerb parking (sumo/parking.py): approaches with a roadside parking strip; 0: none
+        "parking_share": 0.0,
     },
     "control": {
         "kind": {"choices": list(CONTROL_KINDS), "weights": [0.35, 0.2, 0.25, 0.1, 0.1]},
@@ -77,6 +82,8 @@ FAMILY_DEFAULTS: dict[str, dict[str, Any]] = {
         "peak_at": [0.3, 0.7],
         "peak_width_s": [20.0, 60.0],
         "vehicles": "four_leg_signalised",
+        "parking_occupancy": [0.3, 0.8],  # share of a strip's spaces taken at the start
+        "parking_mean_stay_s": 1800.0,  # stays are exponential: a few cars leave in a run
     },
 }
 
@@ -131,6 +138,7 @@ class Family:
     source: str
     tables: Mapping[str, Mapping[str, Dist]]
     description: str = ""
+    behaviour: Behaviour = field(default_factory=default_behaviour)
 
     def dist(self, table: str, key: str) -> Dist:
         return self.tables[table][key]
@@ -169,10 +177,17 @@ def parse_family(data: Mapping[str, Any], name: str, source: str) -> Family:
             ):
                 raise err(source, f"{table}.{key}", "a share must lie in [0, 1]")
     for key in data:
-        if key not in FAMILY_DEFAULTS and key != "description":
+        if key not in FAMILY_DEFAULTS and key not in ("description", "behaviour"):
             raise err(source, key, f"unknown table (allowed: {', '.join(FAMILY_DEFAULTS)})")
     _check(tables, source)
-    return Family(name, source, tables, str(data.get("description", "")))
+    behaviour = behaviour_from(data["behaviour"], source) if "behaviour" in data else None
+    return Family(
+        name,
+        source,
+        tables,
+        str(data.get("description", "")),
+        **({"behaviour": behaviour} if behaviour else {}),
+    )
 
 
 def _check(tables: Mapping[str, Mapping[str, Dist]], source: str) -> None:

@@ -61,7 +61,8 @@ NETWORKS_FOLDER = FolderKind("networks", tuple(f"*/{name}" for name in MEMBER_FI
 _HEADER = re.compile(rb"<!-- generated on .*?-->\s*", re.DOTALL)
 
 
-def netconvert_options(member: Member) -> list[str]:
+def netconvert_options(member: Member, extra: tuple[str, ...] = ()) -> list[str]:
+    """The member's netconvert options; `extra` (a behaviour preset's turn-speed limit) last."""
     c = member.control
     options = list(BASE_OPTIONS)
     if c.sumo_type == "traffic_light":
@@ -79,7 +80,7 @@ def netconvert_options(member: Member) -> list[str]:
         ]
         if c.left == "protected":  # no left turn moves in the same phase as oncoming traffic
             options += ["--tls.minor-left.max-speed", "0.5"]
-    return options
+    return options + list(extra)
 
 
 # --------------------------------------------------------------------------------------------
@@ -259,9 +260,10 @@ def _junction_connections(legs, i: int, edge: str, roles: list[str]) -> list[str
 # Build
 
 
-def member_digest(member: Member) -> str:
+def member_digest(member: Member, extra: tuple[str, ...] = ()) -> str:
     text = json.dumps(
-        {"sources": member_xml(member), "options": netconvert_options(member)}, sort_keys=True
+        {"sources": member_xml(member), "options": netconvert_options(member, extra)},
+        sort_keys=True,
     )
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -270,21 +272,22 @@ def member_net_path(folder: Path, member: Member) -> Path:
     return Path(folder) / f"{member.member_id}.net.xml"
 
 
-def build_member(member: Member, folder: Path) -> Path:
+def build_member(member: Member, folder: Path, extra: tuple[str, ...] = ()) -> Path:
     """Write the member's sources, net and member.json into `folder`; returns the net path.
 
-    Skipped when `member.json` holds the same digest and the net exists. Every file is
-    written atomically; the net is deterministic for the same member.
+    `extra`: netconvert options of the dataset's behaviour (its turn-speed limit), recorded
+    in member.json. Skipped when `member.json` holds the same digest and the net exists.
+    Every file is written atomically; the net is deterministic for the same member.
     """
     folder = Path(folder)
     net = member_net_path(folder, member)
-    digest = member_digest(member)
+    digest = member_digest(member, extra)
     meta_path = folder / "member.json"
     old = _read(meta_path)
     if old.get("digest") == digest and net.is_file():
         return net
     sources = member_xml(member)
-    options = netconvert_options(member)
+    options = netconvert_options(member, extra)
     folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f".{member.member_id}.tmp-", dir=folder) as work:
         args = [binary("netconvert")]

@@ -10,8 +10,10 @@ A run writes a folder atomically (a temporary sibling renamed when complete):
   events.parquet   one row per teleport or collision (checked every simulation step)
   closures.parquet one row per lane the scenario closes, with its time window (closures.py)
   signal_programme.add.xml  the scenario's `[signal]` programme, when it has one (signals.py)
+  parking.add.xml  the kerb parking areas of a family member with parking (parking.py)
   routes.rou.xml   the demand the run used
-  run.json         the resolved scenario, density, seed, SUMO options and counts
+  run.json         the resolved scenario (its behaviour preset included), density, seed,
+                   SUMO options, counts, and the parked vehicles with the time each leaves
 The run's config and seed are also in the Parquet files' key-value metadata.
 """
 
@@ -33,11 +35,11 @@ from sapi_sumo.config import ConfigError, to_dict
 from sapi_sumo.io import FolderKind, temp_path
 from sapi_sumo.parallel import run_tasks
 from sapi_sumo.sumo.binaries import binary, sumo_version
-from sapi_sumo.sumo.build import resolve_network
 from sapi_sumo.sumo.closures import CLOSURE_SCHEMA, ClosureSchedule, closures_table
 from sapi_sumo.sumo.convert import sumo_pose_to_centre
-from sapi_sumo.sumo.demand import scenario_flows, write_routes
+from sapi_sumo.sumo.demand import write_run_demand
 from sapi_sumo.sumo.netreader import read_lane_graph
+from sapi_sumo.sumo.parking import ParkingPlan
 from sapi_sumo.sumo.scenario import Scenario
 from sapi_sumo.sumo.signals import programme_xml
 
@@ -45,6 +47,7 @@ from sapi_sumo.sumo.signals import programme_xml
 RUN_FILES: tuple[str, ...] = (
     *("tracks.parquet", "signals.parquet", "events.parquet", "routes.rou.xml", "run.json"),
     *("closures.parquet", "signal_programme.add.xml"),  # right of way: closures, [signal]
+    "parking.add.xml",  # behaviour: kerb parking (parking.py)
 )
 # `simulate --out`: a folder of run folders.
 TRACKS_FOLDER = FolderKind("tracks", tuple(f"*/{name}" for name in RUN_FILES))
@@ -131,7 +134,7 @@ class RunResult:
 
 def sumo_options(spec: RunSpec, net_path: Path, routes_path: Path) -> list[str]:
     s = spec.scenario
-    return [
+    options = [
         "-n",
         str(net_path),
         "-r",
@@ -156,6 +159,10 @@ def sumo_options(spec: RunSpec, net_path: Path, routes_path: Path) -> list[str]:
         "--duration-log.disable",
         "true",
     ]
+    if s.behaviour.lateral.sublane:  # the sublane model moves sideways by itself
+        at = options.index("--lanechange.duration")
+        del options[at : at + 2]
+    return options + list(s.behaviour.sumo_options())
 
 
 def check_scenario(scenario: Scenario, net_path: Path | None = None) -> tuple[pa.Table, str]:
@@ -163,17 +170,15 @@ def check_scenario(scenario: Scenario, net_path: Path | None = None) -> tuple[pa
     against its network: a ConfigError naming the scenario file and key otherwise."""
     if not scenario.closures and scenario.signal is None:
         return CLOSURE_SCHEMA.empty_table(), ""
-    graph = read_lane_graph(net_path or resolve_network(scenario.network))
+    graph = read_lane_graph(net_path or scenario.net_path())
     table = closures_table(graph, scenario.closures, scenario.source)
     programme = programme_xml(graph, scenario.signal, scenario.source) if scenario.signal else ""
     return table, programme
 
 
-def prepare_demand(spec: RunSpec, net_path: Path, routes_path: Path) -> None:
-    s = spec.scenario
-    _label, factor = s.density_factor(spec.density)
-    end_s = s.warmup_s + s.duration_s
-    write_routes(routes_path, s, scenario_flows(s, net_path, factor, spec.seed), end_s)
+def prepare_demand(spec: RunSpec, net_path: Path, routes_path: Path) -> ParkingPlan:
+    """Write the run's route file (drivers, parked vehicles, flows); returns the parking."""
+    return write_run_demand(spec.scenario, spec.density, spec.seed, net_path, routes_path)
 
 
 def run_simulation(spec: RunSpec, *, record: bool = True, overwrite: bool = False) -> RunResult:
@@ -186,17 +191,23 @@ def run_simulation(spec: RunSpec, *, record: bool = True, overwrite: bool = Fals
         return RunResult(spec.run_id, spec.out_dir, 0.0, 0, 0, 0, skipped=True)
     if record and spec.out_dir.exists():
         _check_replaceable(spec.out_dir)
-    net_path = resolve_network(spec.scenario.network)
+    net_path = spec.scenario.net_path()
     closures, programme = check_scenario(spec.scenario, net_path)
     tmp = temp_path(spec.out_dir)
     tmp.mkdir(parents=True)
     try:
         routes = tmp / "routes.rou.xml"
-        prepare_demand(spec, net_path, routes)
+        parking = prepare_demand(spec, net_path, routes)
         options = sumo_options(spec, net_path, routes)
+        additional = []
         if programme:
             (tmp / "signal_programme.add.xml").write_text(programme)
-            options += ["-a", str(tmp / "signal_programme.add.xml")]
+            additional.append(str(tmp / "signal_programme.add.xml"))
+        if parking.additional_xml:
+            (tmp / "parking.add.xml").write_text(parking.additional_xml)
+            additional.append(str(tmp / "parking.add.xml"))
+        if additional:
+            options += ["-a", ",".join(additional)]
         schedule = None
         if spec.scenario.closures:
             # a vehicle inserted with no way around a closure is dropped, not a fatal error
@@ -224,11 +235,14 @@ def run_simulation(spec: RunSpec, *, record: bool = True, overwrite: bool = Fals
             "seed": spec.seed,
             "network_file": str(net_path),
             "sumo_version": sumo_version(),
-            "sumo_options": [o if not o.startswith("/") else os.path.basename(o) for o in options],
+            "sumo_options": [_short(o) for o in options],
+            "behaviour": spec.scenario.behaviour.name,
             "vehicle_steps": rec.vehicle_steps,
             "teleports": len(rec.teleports),
             "collisions": len(rec.collisions),
         }
+        if parking.parked:  # vehicle id -> when it pulls out (None: parked throughout)
+            meta["parked"] = dict(parking.parked)
         if schedule is not None:  # vehicles still routed over a closed edge after rerouting
             meta["closures_unrouted"] = schedule.unrouted
         kv = {b"sapi_sumo.run": json.dumps(meta, sort_keys=True).encode()}
@@ -244,6 +258,13 @@ def run_simulation(spec: RunSpec, *, record: bool = True, overwrite: bool = Fals
         return result
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _short(option: str) -> str:
+    """An option as run.json records it: file paths by their names."""
+    if "," in option and option.startswith("/"):
+        return ",".join(os.path.basename(o) for o in option.split(","))
+    return os.path.basename(option) if option.startswith("/") else option
 
 
 def _check_replaceable(run_dir: Path) -> None:
@@ -284,7 +305,9 @@ class _Recording:
             np.asarray(c["angle_deg"]),
             np.asarray(c["length_m"]),
         )
-        arrays = dict(c, x_m=x, y_m=y, heading_rad=heading)
+        # a parked vehicle is on no lane: SUMO says lane index INVALID_INT, we say -1
+        lane_index = np.maximum(np.asarray(c["lane_index"], dtype=np.int64), -1)
+        arrays = dict(c, x_m=x, y_m=y, heading_rad=heading, lane_index=lane_index)
         return pa.table(
             {
                 name: pa.array(arrays[name], type=TRACK_SCHEMA.field(name).type)

@@ -31,7 +31,8 @@ from sapi_sumo.config import (
     load_toml,
     replace,
 )
-from sapi_sumo.sumo.build import network_stem
+from sapi_sumo.sumo.behaviour import Behaviour, behaviour_from, default_behaviour
+from sapi_sumo.sumo.build import network_stem, resolve_network
 from sapi_sumo.sumo.closures import Closure
 from sapi_sumo.sumo.signals import SignalPlan
 
@@ -107,6 +108,13 @@ class Scenario:
     # Right of way: a signal programme for every traffic light, and road closures.
     signal: SignalPlan | None = None
     closures: tuple[Closure, ...] = ()
+    # How people drive and what the scene holds (sumo/behaviour.py); sumo_default: as SUMO.
+    behaviour: Behaviour = field(default_factory=default_behaviour)
+
+    def net_path(self) -> Path:
+        """The network file the runs use: a shipped network is built with the behaviour's
+        netconvert options (sumo/build.py names that build); any other file as it is."""
+        return resolve_network(self.network, self.behaviour.netconvert_options())
 
     @property
     def record_every_steps(self) -> int:
@@ -161,6 +169,8 @@ _SCENARIO_KEYS = {
     # right of way (sumo/signals.py, sumo/closures.py)
     "signal",
     "closure",
+    # a behaviour preset's name, or a [behaviour] table (sumo/behaviour.py)
+    "behaviour",
 }
 
 
@@ -296,6 +306,7 @@ def parse_scenario(data: Mapping[str, Any], name: str, source: str) -> Scenario:
         densities={k: float(v) for k, v in densities.items()},
         source=str(source),
         **_right_of_way(data, source),
+        **({"behaviour": behaviour_from(data["behaviour"], source)} if "behaviour" in data else {}),
     )
     return scenario
 

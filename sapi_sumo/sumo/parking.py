@@ -1,0 +1,108 @@
+"""Parked vehicles at the kerb of a family member's approaches (the family's parking knob).
+
+    plan = parking_plan(scenario, graph, flows, seed)
+    plan.additional_xml      # <parkingArea> elements: one beside each parking approach
+    plan.vehicle_lines       # route-file lines of the parked vehicles (depart 0, in place)
+    plan.parked              # vehicle id -> time it pulls out (s), None = stays parked
+
+A member records `parking = {"legs": {leg index: occupancy}, "mean_stay_s": ...}`
+(sumo/family.py). Each such leg gets a roadside parkingArea beside the rightmost lane of its
+far approach edge `L<i>_in0` (SUMO draws and reports parked vehicles there, off the lane:
+they are traffic in the raster, not lane users), with a space every SPACE_M metres. The
+spaces are filled at the start with the leg's occupancy (a share of the spaces, picked with
+the run's seed), each car by a passenger driver of the mix, inserted in its space and
+parked until its stay ends: stays are exponential with the member's mean, so a few cars pull
+out during a run and drive one of the source's routes; only those become sample targets
+(data/windows.py drops windows of a car parked throughout).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+from xml.sax.saxutils import quoteattr
+
+from sapi_sumo.sumo.netreader import LaneGraph
+
+SPACE_M = 6.0  # one roadside space: a car and the gap to the next
+MARGIN_M = 5.0  # no space this close to either end of the lane
+AREA_WIDTH_M = 2.2  # the parking strip beside the lane
+PARKED_PREFIX = "parked."
+
+
+@dataclass(frozen=True)
+class ParkingPlan:
+    additional_xml: str = ""
+    vehicle_lines: tuple[str, ...] = ()
+    parked: Mapping[str, float | None] = field(default_factory=dict)
+
+
+def parking_plan(
+    parking: Mapping[str, Any],
+    graph: LaneGraph,
+    routes: Mapping[str, Sequence[tuple[tuple[str, ...], float]]],
+    driver_ids: Sequence[str],
+    seed: int,
+    end_s: float,
+) -> ParkingPlan:
+    """The parked cars of one run.
+
+    parking: the member's record (module docstring); routes: source edge -> (route, weight)
+    of the run's flows; driver_ids: the passenger vTypes a parked car is drawn from.
+    """
+    legs = parking.get("legs") or {}
+    if not legs or not driver_ids:
+        return ParkingPlan()
+    rng = random.Random(f"parking/{seed}")
+    mean_stay = float(parking.get("mean_stay_s", 900.0))
+    areas, lines, parked = [], [], {}
+    for leg, occupancy in sorted(legs.items(), key=lambda kv: int(kv[0])):
+        edge = f"L{leg}_in0"
+        lane_id = f"{edge}_0"
+        lane = graph.lanes.get(lane_id)
+        source_routes = routes.get(edge, ())
+        if lane is None or not source_routes or not lane.allows("passenger"):
+            continue
+        start, end = MARGIN_M, lane.length_m - MARGIN_M
+        capacity = int((end - start) // SPACE_M)
+        if capacity < 1:
+            continue
+        spacing = (end - start) / capacity
+        area = f"pa_{edge}"
+        areas.append(
+            f"    <parkingArea id={quoteattr(area)} lane={quoteattr(lane_id)} "
+            f'startPos="{start:.2f}" endPos="{end:.2f}" roadsideCapacity="{capacity}" '
+            f'width="{AREA_WIDTH_M:g}" length="{spacing:.3f}"/>'
+        )
+        taken = sorted(rng.sample(range(capacity), round(capacity * float(occupancy))))
+        for space in reversed(taken):  # the farthest space first: nobody drives through
+            vid = f"{PARKED_PREFIX}{leg}.{space}"
+            stay = rng.expovariate(1.0 / mean_stay)
+            until = round(stay, 1) if stay < end_s else None
+            parked[vid] = until
+            route = _pick(rng, source_routes)
+            lines.append(
+                f"    <vehicle id={quoteattr(vid)} type={quoteattr(rng.choice(list(driver_ids)))} "
+                f'depart="0" departLane="0" departPos="{start + (space + 1) * spacing:.2f}" '
+                'departSpeed="0">\n'
+                f"        <route edges={quoteattr(' '.join(route))}/>\n"
+                f"        <stop parkingArea={quoteattr(area)} "
+                f'until="{until if until is not None else math.ceil(end_s + 1):g}" '
+                'parking="true"/>\n'
+                "    </vehicle>"
+            )
+    if not areas:
+        return ParkingPlan()
+    xml = "<additional>\n" + "\n".join(areas) + "\n</additional>\n"
+    return ParkingPlan(xml, tuple(lines), dict(sorted(parked.items())))
+
+
+def _pick(rng: random.Random, options: Sequence[tuple[tuple[str, ...], float]]) -> tuple[str, ...]:
+    routes = [r for r, _ in options]
+    return rng.choices(routes, weights=[w for _, w in options])[0]
+
+
+__all__ = ["PARKED_PREFIX", "SPACE_M", "ParkingPlan", "parking_plan"]
