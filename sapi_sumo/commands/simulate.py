@@ -29,6 +29,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--runs", type=int, default=None, help="runs per density (default: scenario's)")
     p.add_argument("--duration-s", type=float, default=None, help="recorded seconds per run")
+    p.add_argument(
+        "--behaviour",
+        default=None,
+        help="behaviour preset (scenarios/behaviour/<name>.toml) or TOML path for every run "
+        "(default: each scenario's own, sumo_default unless it names one)",
+    )
     p.add_argument("--out", type=Path, default=Path("tracks"), help="output folder [tracks]")
     p.add_argument("--workers", type=int, default=None, help="worker processes [all cores]")
     p.add_argument(
@@ -81,6 +87,12 @@ def run(args: argparse.Namespace) -> int:
     else:
         names = args.scenario if args.scenario and args.scenario != ["all"] else scenario_names()
         scenarios = [load_scenario(n) for n in names]
+    if args.behaviour:
+        from sapi_sumo.config import replace
+        from sapi_sumo.sumo.behaviour_file import load_behaviour
+
+        preset = load_behaviour(args.behaviour)
+        scenarios = [replace(s, behaviour=preset) for s in scenarios]
     specs = run_specs(scenarios, args.density, args.runs, args.duration_s, args.out)
     workers = check_workers(args.workers)
     for scenario in sorted(

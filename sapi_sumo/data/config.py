@@ -10,7 +10,7 @@ from typing import Any
 from sapi_sumo.config import ConfigError, FieldError, dataclass_from_table, require
 from sapi_sumo.data.schema import SPLITS, RasterShape
 from sapi_sumo.scene.lra import LRA_MODES
-from sapi_sumo.sumo.behaviour import load_behaviour
+from sapi_sumo.sumo.behaviour_file import load_behaviour
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from sapi_sumo.config import ConfigError, replace, to_dict
 from sapi_sumo.data.config import DatasetConfig
 from sapi_sumo.data.schema import SPLITS
 from sapi_sumo.parallel import run_tasks
-from sapi_sumo.sumo.behaviour import load_behaviour
+from sapi_sumo.sumo.behaviour_file import load_behaviour
 from sapi_sumo.sumo.build import check_net_file, network_stem
 from sapi_sumo.sumo.citynet import (
     SelectRule,

@@ -22,7 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from sapi_sumo.config import SCENARIOS_DIR, ConfigError, err, load_toml
-from sapi_sumo.sumo.behaviour import Behaviour, behaviour_from, default_behaviour
+from sapi_sumo.sumo.behaviour import Behaviour
+from sapi_sumo.sumo.behaviour_file import behaviour_from, default_behaviour
 
 FAMILIES_DIR = SCENARIOS_DIR / "families"
 CONTROL_KINDS = ("fixed", "actuated", "priority", "allway_stop", "right_before_left")

@@ -31,7 +31,8 @@ from sapi_sumo.config import (
     load_toml,
     replace,
 )
-from sapi_sumo.sumo.behaviour import Behaviour, behaviour_from, default_behaviour
+from sapi_sumo.sumo.behaviour import Behaviour
+from sapi_sumo.sumo.behaviour_file import behaviour_from, default_behaviour
 from sapi_sumo.sumo.build import network_stem, resolve_network
 from sapi_sumo.sumo.closures import Closure
 from sapi_sumo.sumo.signals import SignalPlan

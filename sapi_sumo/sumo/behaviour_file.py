@@ -1,0 +1,269 @@
+"""The behaviour preset file format: `scenarios/behaviour/<name>.toml` (sumo/behaviour.py).
+
+    preset = load_behaviour("calibrated")            # scenarios/behaviour/<name>.toml
+    preset = behaviour_from("sumo_default", source)  # a name, a TOML path, or a table
+    table = behaviour_table(preset)                  # back to TOML-ready dicts (calibrate)
+
+Unknown tables and keys, values of the wrong type and parameters that are no parameter of the
+chosen car-following model are ConfigErrors naming the file and the dotted key.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import fields, is_dataclass
+from pathlib import Path
+from typing import Any
+
+from sapi_sumo.config import ConfigError, err, load_toml
+from sapi_sumo.sumo.behaviour import (
+    BEHAVIOUR_DIR,
+    CAR_FOLLOWING_MODELS,
+    DEFAULT_PRESET,
+    LAT_ALIGNMENTS,
+    MODEL_PARAMS,
+    Behaviour,
+    Drivers,
+    Junction,
+    Lateral,
+    Perception,
+    Scene,
+    Size,
+    Spread,
+)
+
+_TABLES = {"drivers": Drivers, "junction": Junction, "lateral": Lateral, "perception": Perception}
+
+
+def _spread(value: Any, source: str, key: str) -> Spread:
+    if _is_number(value):
+        return Spread(float(value))
+    if (
+        not isinstance(value, Mapping)
+        or "mean" not in value
+        or set(value)
+        - {
+            "mean",
+            "sd",
+            "min",
+            "max",
+        }
+    ):
+        raise err(source, key, f"{value!r} is not a number or {{ mean, sd, min, max }}")
+    parts = {k: value[k] for k in value}
+    for k, v in parts.items():
+        if not _is_number(v):
+            raise err(source, f"{key}.{k}", f"{v!r} is not a number")
+    lo, hi = parts.get("min"), parts.get("max")
+    spread = Spread(
+        float(parts["mean"]),
+        float(parts.get("sd", 0.0)),
+        None if lo is None else float(lo),
+        None if hi is None else float(hi),
+    )
+    if (
+        spread.sd < 0
+        or not (lo is None or lo <= spread.mean)
+        or not (hi is None or hi >= spread.mean)
+    ):
+        raise err(source, key, "needs sd >= 0 and min <= mean <= max")
+    return spread
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _table(cls: type, data: Any, source: str, where: str) -> Any:
+    """One of the plain tables: numbers, strings and Spreads, checked by name and type."""
+    if not isinstance(data, Mapping):
+        raise err(source, where, "must be a table")
+    known = {f.name: f for f in fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        f = known.get(key)
+        if f is None:
+            raise err(source, f"{where}.{key}", f"unknown key (allowed: {', '.join(known)})")
+        kind = str(f.type)
+        if "Spread" in kind and "Mapping" not in kind:
+            kwargs[key] = _spread(value, source, f"{where}.{key}")
+        elif "Mapping" in kind:
+            if not isinstance(value, Mapping):
+                raise err(source, f"{where}.{key}", "must be a table")
+            kwargs[key] = {k: _spread(v, source, f"{where}.{key}.{k}") for k, v in value.items()}
+        elif kind.startswith("str"):
+            if not isinstance(value, str):
+                raise err(source, f"{where}.{key}", f"{value!r} is not a string")
+            kwargs[key] = value
+        elif kind.startswith("int"):
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise err(source, f"{where}.{key}", f"{value!r} is not a whole number >= 0")
+            kwargs[key] = value
+        else:
+            if not _is_number(value) or value < 0:
+                raise err(source, f"{where}.{key}", f"{value!r} is not a number >= 0")
+            kwargs[key] = float(value)
+    return cls(**kwargs)
+
+
+def _scene(data: Any, source: str) -> Scene:
+    if not isinstance(data, Mapping):
+        raise err(source, "scene", "must be a table")
+    unknown = set(data) - {"sizes", "cyclists_share"}
+    if unknown:
+        raise err(
+            source, f"scene.{sorted(unknown)[0]}", "unknown key (allowed: sizes, cyclists_share)"
+        )
+    sizes = {}
+    for vclass, table in (data.get("sizes") or {}).items():
+        where = f"scene.sizes.{vclass}"
+        if not isinstance(table, Mapping) or set(table) != {"length_m", "width_m"}:
+            raise err(source, where, "must be a table of length_m and width_m")
+        sizes[vclass] = Size(
+            _spread(table["length_m"], source, f"{where}.length_m"),
+            _spread(table["width_m"], source, f"{where}.width_m"),
+        )
+    share = data.get("cyclists_share", 0.0)
+    if not _is_number(share) or not 0 <= share < 1:
+        raise err(source, "scene.cyclists_share", f"{share!r} must lie in [0, 1)")
+    return Scene(sizes, float(share))
+
+
+def _check(b: Behaviour, source: str) -> None:
+    d = b.drivers
+    if d.model not in CAR_FOLLOWING_MODELS:
+        raise err(source, "drivers.model", f"{d.model!r} is not one of {CAR_FOLLOWING_MODELS}")
+    for key in d.params:
+        if key not in MODEL_PARAMS[d.model]:
+            allowed = ", ".join(MODEL_PARAMS[d.model]) or "none"
+            raise err(source, f"drivers.params.{key}", f"not a {d.model} parameter ({allowed})")
+    if b.lateral.lat_alignment not in LAT_ALIGNMENTS:
+        raise err(
+            source, "lateral.lat_alignment", f"{b.lateral.lat_alignment!r} not in {LAT_ALIGNMENTS}"
+        )
+    positive = {
+        "drivers.accel_factor": d.accel_factor,
+        "drivers.decel_factor": d.decel_factor,
+        "drivers.tau_s": d.tau_s,
+        "drivers.speed_factor": d.speed_factor,
+        "drivers.action_step_s": d.action_step_s,
+        **{f"scene.sizes.{k}.length_m": s.length_m for k, s in b.scene.sizes.items()},
+        **{f"scene.sizes.{k}.width_m": s.width_m for k, s in b.scene.sizes.items()},
+    }
+    for key, spread in positive.items():
+        if spread is not None and spread.low <= 0:
+            raise err(source, key, "must stay > 0 (give min > 0)")
+    if d.sigma is not None and not (0 <= d.sigma.low and d.sigma.high <= 1):
+        raise err(source, "drivers.sigma", "must stay within [0, 1] (give min and max)")
+    if b.perception.correlation_s <= 0:
+        raise err(source, "perception.correlation_s", "must be > 0")
+
+
+def parse_behaviour(data: Mapping[str, Any], name: str, source: str) -> Behaviour:
+    """A preset from its TOML table; errors name `source` and the dotted key."""
+    allowed = {"description", "preset", "scene", "calibration", *_TABLES}
+    for key in data:
+        if key not in allowed:
+            raise err(source, key, f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    kwargs: dict[str, Any] = {"name": name, "description": str(data.get("description", ""))}
+    for key, cls in _TABLES.items():
+        if key in data:
+            kwargs[key] = _table(cls, data[key], source, key)
+    if "scene" in data:
+        kwargs["scene"] = _scene(data["scene"], source)
+    if "calibration" in data:
+        if not isinstance(data["calibration"], Mapping):
+            raise err(source, "calibration", "must be a table")
+        kwargs["calibration"] = dict(data["calibration"])
+    behaviour = Behaviour(**kwargs)
+    _check(behaviour, source)
+    return behaviour
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in BEHAVIOUR_DIR.glob("*.toml"))
+
+
+def _preset_path(name_or_path: str | Path) -> Path:
+    path = Path(name_or_path)
+    if path.suffix == ".toml":
+        return path
+    path = BEHAVIOUR_DIR / f"{name_or_path}.toml"
+    if not path.is_file():
+        raise ConfigError(
+            f"{path}: unknown behaviour preset {str(name_or_path)!r} "
+            f"(known: {', '.join(preset_names())})"
+        )
+    return path
+
+
+def load_behaviour(name_or_path: str | Path) -> Behaviour:
+    """`scenarios/behaviour/<name>.toml` or a TOML path."""
+    path = _preset_path(name_or_path)
+    return parse_behaviour(load_toml(path), path.stem, str(path))
+
+
+def default_behaviour() -> Behaviour:
+    """The `sumo_default` preset: what a scenario without `behaviour` drives with."""
+    return load_behaviour(DEFAULT_PRESET)
+
+
+def behaviour_from(value: Any, source: str, key: str = "behaviour") -> Behaviour:
+    """A scenario's or family's `behaviour`: a preset name or path, or a table with an
+    optional `preset` (default sumo_default) whose tables override the preset's keys."""
+    if isinstance(value, str) and value:
+        return load_behaviour(value)
+    if not isinstance(value, Mapping):
+        raise err(source, key, "must name a preset or be a [behaviour] table")
+    base_name = value.get("preset", DEFAULT_PRESET)
+    if not isinstance(base_name, str) or not base_name:
+        raise err(source, f"{key}.preset", "must name a preset")
+    path = _preset_path(base_name)
+    merged = _merge(load_toml(path), {k: v for k, v in value.items() if k != "preset"})
+    return parse_behaviour(merged, f"{path.stem}+{Path(source).stem}", source)
+
+
+def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping) and key != "sizes":
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def behaviour_table(b: Behaviour) -> dict[str, Any]:
+    """The preset as a TOML-ready table (parse_behaviour's inverse)."""
+
+    def plain(obj: Any) -> Any:
+        if isinstance(obj, Spread):
+            if obj.sd == 0:
+                return obj.mean
+            out = {"mean": obj.mean, "sd": obj.sd}
+            out.update({k: v for k, v in (("min", obj.lo), ("max", obj.hi)) if v is not None})
+            return out
+        if is_dataclass(obj):
+            return {
+                f.name: plain(getattr(obj, f.name))
+                for f in fields(obj)
+                if getattr(obj, f.name) is not None and getattr(obj, f.name) != {}
+            }
+        if isinstance(obj, Mapping):
+            return {k: plain(v) for k, v in obj.items()}
+        return obj
+
+    table = plain(b)
+    table.pop("name", None)
+    return {k: v for k, v in table.items() if v != {} and v != ""}
+
+
+__all__ = [
+    "behaviour_from",
+    "behaviour_table",
+    "default_behaviour",
+    "load_behaviour",
+    "parse_behaviour",
+    "preset_names",
+]
