@@ -168,7 +168,7 @@ def test_observation_noise_is_seeded_slow_and_of_the_asked_size():
     assert np.array_equal(noisy["speed_mps"], cols["speed_mps"])
 
 
-def test_cyclists_and_cars_parked_throughout_are_never_targets():
+def test_cyclists_and_parked_cars_are_never_targets():
     tracks = concat(
         track("car", 0.0, 40, x0=-20.0, speed=0.5),
         track("bike", 0.0, 40, x0=-20.0, speed=0.5),
@@ -188,8 +188,12 @@ def test_cyclists_and_cars_parked_throughout_are_never_targets():
     )
     ids = tracks["vehicle_id"][w.rows[:, 0]]
     assert set(ids) == {"car", "parked.0.2"}
-    starts = tracks["time_s"][w.rows[ids == "parked.0.2", -1]]
-    assert starts.min() > 8.0  # only windows that end after it left
+    starts = tracks["time_s"][w.rows[ids == "parked.0.2", 0]]
+    assert starts.min() >= 8.0  # only windows that start after it left
+    off_lane = target & (tracks["time_s"] != 2.0)  # a target on no lane at 2 s
+    w = find_windows(tracks, JUNCTION, {}, {}, stride_steps=1, max_distance_m=1e9, target=off_lane)
+    first = tracks["time_s"][w.rows[:, 0]]
+    assert not np.any((first <= 2.0) & (first + 0.4 * 11 >= 2.0))
 
 
 def test_spread_draws_stay_within_bounds():

@@ -47,7 +47,7 @@ def samples_table(task: Task) -> pa.Table:
         run.taint_times,
         stride_steps=cfg.stride_steps,
         max_distance_m=cfg.max_distance_to_junction_m,
-        target=~np.isin(cols["vclass"], NON_TARGET_CLASSES),
+        target=~np.isin(cols["vclass"], NON_TARGET_CLASSES) & (cols["lane_id"] != ""),
         parked_until=meta.get("parked"),
     )
     k = len(windows.rows)

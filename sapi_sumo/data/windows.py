@@ -5,8 +5,9 @@ Pure numpy over one run's tracks table: no SUMO, no rasters. A window is kept wh
   any gap, starts a new segment),
 - no teleport or collision of that vehicle happens between its first and last step,
 - its last history position lies within `max_distance_m` of an intersection centre,
-- its vehicle may be a target (`target`: cyclists and pedestrians are traffic only) and is
-  not parked throughout it (`parked_until`: a parked car is a target once it pulls out),
+- its vehicle may be a target at every history step (`target`: cyclists are traffic only,
+  and a target needs a lane for its LRA) and has left its parking space before the window
+  starts (`parked_until`: a parked car is traffic until it pulls out, then a target),
 and windows of one vehicle start every `stride_steps` records.
 
 Labels come from the simulator, not from the trajectory's shape:
@@ -58,7 +59,7 @@ def find_windows(
     junction_xy_m: (J, 2) centres of the network's intersections.
     internal_direction: internal lane id of an intersection -> SUMO connection dir (s, l, r, t).
     taint_times: vehicle id -> times (s) of its teleports and collisions.
-    target: (N,) bool, records whose vehicle may be a target (None: every one).
+    target: (N,) bool, records that may be a target's history step (None: every one).
     parked_until: vehicle id -> the time it pulls out of its parking space (None: never).
     """
     vid = np.asarray(tracks["vehicle_id"]).astype(str)
@@ -104,13 +105,14 @@ def find_windows(
     first = np.concatenate(starts) if starts else np.zeros(0, dtype=np.int64)
     last_hist = first + HISTORY_STEPS - 1
     keep = dist[last_hist] <= max_distance_m
-    if target is not None:
-        keep &= np.asarray(target, dtype=bool)[order][first]
+    if target is not None:  # every history step of the target must be eligible
+        bad = np.concatenate([[0], np.cumsum(~np.asarray(target, dtype=bool)[order])])
+        keep &= bad[first + HISTORY_STEPS] - bad[first] == 0
     for k in np.flatnonzero(keep) if parked_until else ():
         if vid_sorted[first[k]] in parked_until:
             leaves = parked_until[vid_sorted[first[k]]]
-            if leaves is None or leaves >= t_sorted[first[k] + WINDOW_STEPS - 1]:
-                keep[k] = False  # parked throughout the window
+            if leaves is None or leaves >= t_sorted[first[k]] - 1e-9:
+                keep[k] = False  # still parked when the window starts
     # drop windows touching a teleport or collision of the target
     for k in np.flatnonzero(keep):
         times = taint_times.get(vid_sorted[first[k]])
