@@ -41,7 +41,7 @@ overwrite_arg = $(if $(OVERWRITE),--overwrite)
 backend_arg   = $(if $(BACKEND),--backend $(BACKEND))
 train_launch  = $(if $(NPROC),$(PY) -m torch.distributed.run --standalone --nproc_per_node=$(NPROC),$(PY))
 
-.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval realism table export-av2 demo test lint bench gpu-check clean
+.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval realism table export-av2 demo test lint bench gpu-check clean calibrate
 
 setup: $(VENV)/.installed
 
@@ -49,7 +49,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PYTHON_BOOT) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "$(TORCH_SPEC)"
-	$(PY) -m pip install --quiet -e ".[dev,cluster,export,av2]"
+	$(PY) -m pip install --quiet -e ".[dev,cluster,export,av2,calibrate]"
 	$(PY) -m pip install --quiet --no-deps "$(AV2_SPEC)"
 	touch $@
 
@@ -104,6 +104,13 @@ lint: setup
 # Table I over several seeds with a learning-rate sweep per model (hours on a 2-core CPU).
 table: setup
 	$(PY) -m sapi_sumo table --profile $(PROFILE) --data $(DATA) $(MODELS)
+
+# A behaviour preset calibrated against real tracks (docs/behaviour.md); about 10 min for 40 trials.
+CAL_FAMILY ?= urban
+CAL_REF    ?= tests/data/av2/tests/unit/evaluation/scenario_mining/data/3b3570b4-7b0b-3268-a571-b0889dbf40b6
+TRIALS     ?= 40
+calibrate: setup
+	$(PY) -m sapi_sumo calibrate --family $(CAL_FAMILY) --reference $(CAL_REF) --trials $(TRIALS) $(overwrite_arg)
 
 bench: setup
 	$(PY) -m sapi_sumo bench

@@ -36,6 +36,7 @@ COMMANDS = {
     "model-summary": "model_summary",
     "eval": "evaluate",
     "realism": "realism",
+    "calibrate": "calibrate",
     "table": "table",
     "export": "export",
     "export-av2": "export_av2",

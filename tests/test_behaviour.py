@@ -4,10 +4,10 @@ the network variants they name, the observation noise and the targets windows ma
 from __future__ import annotations
 
 import math
-import tomllib
 
 import numpy as np
 import pytest
+import tomllib
 from test_windows import JUNCTION, concat, track
 
 from sapi_sumo.config import ConfigError, dataclass_from_table, replace
@@ -91,7 +91,7 @@ def test_drivers_are_drawn_per_type_within_their_bounds_and_repeat_per_seed():
         ),
         pytest.param("[drivers]\naccel_factor = 0", "must stay > 0", id="positive"),
         pytest.param("[drivers]\ncount = 2.5", "whole number", id="count"),
-        pytest.param("[lateral]\nlat_alignment = \"up\"", "lat_alignment", id="align"),
+        pytest.param('[lateral]\nlat_alignment = "up"', "lat_alignment", id="align"),
         pytest.param("[scene]\ncyclists_share = 1", r"cyclists_share: 1 must", id="share"),
         pytest.param("[scene.sizes.car]\nlength_m = 4", "length_m and width_m", id="size"),
         pytest.param("[perception]\ncorrelation_s = 0", "correlation_s", id="correlation"),

@@ -5,12 +5,12 @@ and kerb parking on family members gives parked traffic that is never a target."
 from __future__ import annotations
 
 import json
-import tomllib
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+import tomllib
 from conftest import TINY
 from test_rightofway_sumo import MAIN_TINY_SHA256
 
@@ -110,7 +110,7 @@ def test_observation_noise_is_in_what_readers_see_not_in_the_recording(levers_ru
 def test_kerb_parking_is_traffic_and_never_a_target(tmp_path):
     family = tmp_path / "parked.toml"
     family.write_text(
-        '[geometry]\nlegs = 3\nparking_share = 1.0\nbus_lane_share = 0.0\n'
+        "[geometry]\nlegs = 3\nparking_share = 1.0\nbus_lane_share = 0.0\n"
         "[traffic]\nparking_occupancy = 0.8\nparking_mean_stay_s = 60.0\n"
     )
     config = replace(
@@ -138,7 +138,9 @@ def test_kerb_parking_is_traffic_and_never_a_target(tmp_path):
     stay = [v for v, t in parked.items() if t is None]
     for vid in stay:  # in place at the kerb, on no lane, throughout
         rows = ids == vid
-        assert rows.any() and np.ptp(cols["x_m"][rows]) < 1e-6 and set(cols["lane_id"][rows]) == {""}
+        assert (
+            rows.any() and np.ptp(cols["x_m"][rows]) < 1e-6 and set(cols["lane_id"][rows]) == {""}
+        )
     targets = set(pq.read_table(next(root.glob("train/*.parquet")))["vehicle_id"].to_pylist())
     assert not targets & set(stay)
     assert leaving, "with a 60 s mean stay some car pulls out while the run is recorded"

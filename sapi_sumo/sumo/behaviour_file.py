@@ -259,6 +259,49 @@ def behaviour_table(b: Behaviour) -> dict[str, Any]:
     return {k: v for k, v in table.items() if v != {} and v != ""}
 
 
+def _value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{ " + ", ".join(f"{k} = {_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"no TOML for {v!r}")
+
+
+def toml_text(table: Mapping[str, Any], header: str = "") -> str:
+    """A preset table (behaviour_table) as TOML text: spreads as inline tables, the tables of
+    tables (drivers.params, scene.sizes.<class>) as [a.b] sections."""
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    scalars = {k: v for k, v in table.items() if not isinstance(v, Mapping)}
+    lines += [f"{k} = {_value(v)}" for k, v in scalars.items()]
+
+    def section(name: str, body: Mapping[str, Any]) -> None:
+        flat = {k: v for k, v in body.items() if not _is_section(k, v)}
+        lines.extend(["", f"[{name}]", *(f"{k} = {_value(v)}" for k, v in flat.items())])
+        for k, v in body.items():
+            if _is_section(k, v):
+                section(f"{name}.{k}", v)
+
+    for key, body in table.items():
+        if isinstance(body, Mapping):
+            section(key, body)
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def _is_section(key: str, value: Any) -> bool:
+    """A nested table written as its own [a.b] section (not a spread's inline table)."""
+    return (
+        isinstance(value, Mapping)
+        and not ("mean" in value and set(value) <= {"mean", "sd", "min", "max"})
+        and key != "history"
+    )
+
+
 __all__ = [
     "behaviour_from",
     "behaviour_table",
@@ -266,4 +309,5 @@ __all__ = [
     "load_behaviour",
     "parse_behaviour",
     "preset_names",
+    "toml_text",
 ]
