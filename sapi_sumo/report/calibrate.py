@@ -119,13 +119,15 @@ def preset_table(values: dict[str, Any], sizes: dict[str, Any]) -> dict[str, Any
     table: dict[str, Any] = {"drivers": {"count": DRIVERS_PER_TYPE, "speed_dev": 0.0}}
     for lever in SPACE:
         value = values[lever.path]
+        if isinstance(value, float):
+            value = round(value, 4)
         if lever.spread and value > 0:
-            sd = lever.spread * value
+            sd = round(lever.spread * value, 4)
             value = {
                 "mean": value,
                 "sd": sd,
-                "min": max(value - 3 * sd, 0.05),
-                "max": value + 3 * sd,
+                "min": round(max(value - 3 * sd, 0.05), 4),
+                "max": round(value + 3 * sd, 4),
             }
         _set(table, lever.path, value)
     if table["lateral"]["resolution_m"] == 0:  # no sublane model: nothing to wander with

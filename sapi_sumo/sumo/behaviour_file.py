@@ -248,7 +248,7 @@ def behaviour_table(b: Behaviour) -> dict[str, Any]:
             return {
                 f.name: plain(getattr(obj, f.name))
                 for f in fields(obj)
-                if getattr(obj, f.name) is not None and getattr(obj, f.name) != {}
+                if getattr(obj, f.name) is not None and getattr(obj, f.name) not in ({}, "")
             }
         if isinstance(obj, Mapping):
             return {k: plain(v) for k, v in obj.items()}
