@@ -105,10 +105,10 @@ lint: setup
 table: setup
 	$(PY) -m sapi_sumo table --profile $(PROFILE) --data $(DATA) $(MODELS)
 
-# A behaviour preset calibrated against real tracks (docs/behaviour.md); about 10 min for 40 trials.
+# A behaviour preset calibrated against real tracks (docs/behaviour.md); about 10-15 min for 60 trials.
 CAL_FAMILY ?= urban
-CAL_REF    ?= tests/data/av2/tests/unit/evaluation/scenario_mining/data/3b3570b4-7b0b-3268-a571-b0889dbf40b6
-TRIALS     ?= 40
+CAL_REF    ?= miami
+TRIALS     ?= 60
 calibrate: setup
 	$(PY) -m sapi_sumo calibrate --family $(CAL_FAMILY) --reference $(CAL_REF) --trials $(TRIALS) $(overwrite_arg)
 

@@ -163,6 +163,15 @@ def bench_dataset(work: Path) -> dict[str, str]:
     }
 
 
+@bench("behaviour")
+def bench_behaviour(work: Path) -> dict[str, str]:
+    """Generation cost per sample and recording throughput of the `calibrated` behaviour
+    preset against `sumo_default` (data/behaviour_cost.py)."""
+    from sapi_sumo.data.behaviour_cost import behaviour_cost
+
+    return behaviour_cost(work, "calibrated")
+
+
 @bench("variety")
 def bench_variety(work: Path) -> dict[str, str]:
     """Generation cost per sample of the default profile and of the `diverse` profile (family

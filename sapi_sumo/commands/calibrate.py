@@ -1,11 +1,11 @@
 """`sapi-sumo calibrate` (`make calibrate`): search a behaviour preset that drives like a
 reference's real tracks, and write it to scenarios/behaviour/ (report/calibrate.py).
 
-    sapi-sumo calibrate --family urban --trials 40 \\
-        --reference tests/data/av2/tests/unit/evaluation/scenario_mining/data/3b3570b4-7b0b-3268-a571-b0889dbf40b6
+    sapi-sumo calibrate --family urban --reference miami --trials 60
 
---reference: a dataset or run folders of ours (an `import-av2` dataset, say), or an Argoverse 2
-log or scenario folder, imported on the fly. The preset file is replaced only with
+--reference: `miami` (the annotated AV2 Miami log of tests/data/av2, the project's reference),
+a dataset or run folders of ours (an `import-av2` dataset, say), or an Argoverse 2 log or
+scenario folder, imported on the fly. The preset file is replaced only with
 --overwrite, and only one that calibrate wrote (it has a [calibration] table).
 """
 

@@ -7,7 +7,8 @@ each trial scored by the realism report on a few short simulated runs.
 
 The objective of a trial: its preset drives the same few members of a family with the same
 seeds (data/trial_runs.py), and `realism_score` rates their tracks against the reference
-(report/realism.py; the weighted likelihood score, 1 = distributed like the reference). The
+(report/realism.py; the weighted likelihood score, 1 = distributed like the reference), less
+a tenth of the mean W1 / IQR of the realism issue's table features (`objective_value`). The
 search space (SPACE) covers the car-following model, the per-driver means of the speed
 factor, accelerations, headway, minGap, sigma and reaction time, the turn-speed limit, the
 sublane model's wander and the perception noise. Vehicle sizes are not searched: they are
@@ -46,6 +47,7 @@ from sapi_sumo.data.trial_runs import (
 from sapi_sumo.io import atomic_write_json, atomic_write_text
 from sapi_sumo.progress import progress
 from sapi_sumo.report.realism import features_of, pick_step_s, realism_score
+from sapi_sumo.report.realism_report import named_reference
 from sapi_sumo.viz.charts import line_chart
 from sapi_sumo.viz.grid import save_png
 
@@ -77,10 +79,27 @@ SPACE: tuple[Lever, ...] = (
     Lever("junction.limit_turn_speed_mps2", 1.2, 5.5),
     Lever("lateral.resolution_m", choices=(0.0, 3.2)),
     Lever("lateral.lc_sigma", 0.0, 1.0),
-    Lever("perception.position_sd_m", 0.0, 0.4),
+    Lever("perception.position_sd_m", 0.0, 0.3),
     Lever("perception.heading_sd_deg", 0.0, 5.0),
-    Lever("perception.correlation_s", 0.2, 3.0),
+    Lever("perception.correlation_s", 0.5, 5.0),
 )
+GOAL_FEATURES = (
+    *("speed_mps", "accel_long_mps2", "accel_lat_mps2", "yaw_rate_radps", "turn_speed_mps"),
+    *("lane_offset_m", "heading_motion_error_deg", "parked", "car_length_m", "car_width_m"),
+)
+"""The realism issue's table: the features whose W1 / IQR the objective also holds down."""
+W1_WEIGHT = 0.1
+W1_CAP = 3.0
+
+
+def objective_value(score: float, results: dict[str, Any]) -> float:
+    """What the search maximises: the realism score less W1_WEIGHT times the mean W1 / IQR
+    (capped at W1_CAP) of GOAL_FEATURES. The likelihood score alone is bounded per feature:
+    it traded the kinematics (jerk, lateral acceleration made noisy by position noise) for
+    the lane offsets; the W1 term keeps every table feature's distance in view."""
+    w1 = [results["features"][f]["w1_iqr"] for f in GOAL_FEATURES]
+    w1 = [min(v, W1_CAP) for v in w1 if math.isfinite(v)]
+    return score - W1_WEIGHT * (sum(w1) / len(w1) if w1 else 0.0)
 
 
 @dataclass(frozen=True)
@@ -183,7 +202,8 @@ def calibrate(
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="sapi-calibrate-") as tmp:
         work = Path(tmp)
-        reference = reference_runs(setup.reference, work)
+        named = named_reference(setup.reference, work / "named")  # `miami`
+        reference = reference_runs(named or setup.reference, work)
 
         def score_of(behaviour: Behaviour, label: str) -> tuple[float, dict[str, Any]]:
             runs = simulate_trial(behaviour, plan, work / label, work, setup.workers)
@@ -210,19 +230,21 @@ def calibrate(
             score, results = score_of(behaviour, f"trial-{trial.number:03d}")
             if not math.isfinite(score):
                 score = 0.0
+            value = objective_value(score, results)
             entry = {
                 "trial": trial.number,
+                "objective": round(value, 5),
                 "score": round(score, 5),
                 "wall_s": round(time.perf_counter() - started, 2),
                 "params": values,
                 "w1_iqr": _w1(results),
             }
             history.append(entry)
-            if score > best.get("score", -1.0):
-                best.update(score=score, table=table, results=results)
+            if value > best.get("objective", -math.inf):
+                best.update(objective=value, score=score, table=table, results=results)
             if on_trial:
                 on_trial(entry)
-            return score
+            return value
 
         sampler = optuna.samplers.TPESampler(
             seed=setup.seed, n_startup_trials=min(10, setup.trials)
@@ -234,7 +256,9 @@ def calibrate(
             for _ in range(setup.trials):
                 study.optimize(objective, n_trials=1)
                 bar.update(1)
-                bar.set_postfix_str(f"best {best['score']:.3f} (sumo_default {baseline_score:.3f})")
+                bar.set_postfix_str(
+                    f"best score {best['score']:.3f} (sumo_default {baseline_score:.3f})"
+                )
         finally:
             bar.close()
     wall_s = time.perf_counter() - t0
@@ -253,7 +277,11 @@ def calibrate(
         "warmup_s": plan.warmup_s,
         "duration_s": plan.duration_s,
         "score": round(best["score"], 5),
+        "objective": round(best["objective"], 5),
         "sumo_default_score": round(baseline_score, 5),
+        "sumo_default_objective": round(objective_value(baseline_score, baseline), 5),
+        "objective_rule": f"score - {W1_WEIGHT} * mean(min(W1/IQR, {W1_CAP})) of "
+        + ", ".join(GOAL_FEATURES),
         "wall_s": round(wall_s, 1),
         "sampler": "optuna TPESampler",
         "optuna": optuna.__version__,
@@ -308,18 +336,20 @@ def write_calibration(result: CalibrationResult, out: Path, command: str = "") -
         },
     )
     xs = [h["trial"] for h in result.history]
-    scores = [h["score"] for h in result.history]
-    best = [max(scores[: k + 1]) for k in range(len(scores))]
+    values = [h["objective"] for h in result.history]
+    best = [max(values[: k + 1]) for k in range(len(values))]
     image = line_chart(
         {
-            "trial score": (xs, scores),
-            "best so far": (xs, best),
-            "sumo_default": (xs, [result.baseline_score] * len(xs)),
+            "realism score": (xs, [h["score"] for h in result.history]),
+            "objective": (xs, values),
+            "best objective so far": (xs, best),
+            "sumo_default score": (xs, [result.baseline_score] * len(xs)),
+            "sumo_default objective": (xs, [cal["sumo_default_objective"]] * len(xs)),
         },
-        title=f"calibrate: realism score per trial ({result.best.name})",
+        title=f"calibrate {result.best.name}: realism score and objective per trial",
         x_label="trial",
-        y_label="realism score",
-        dashed={"sumo_default"},
+        y_label="score",
+        dashed={"sumo_default score", "sumo_default objective"},
     )
     save_png(png_path, image)
     return [out, json_path, png_path]
