@@ -164,6 +164,11 @@ def test_observation_noise_is_seeded_slow_and_of_the_asked_size():
     assert lag1 == pytest.approx(math.exp(-0.4 / 2.0), abs=0.05)  # AR(1), 2 s time constant
     dh = np.angle(np.exp(1j * (noisy["heading_rad"] - cols["heading_rad"])))
     assert np.degrees(np.std(dh)) == pytest.approx(2.0, rel=0.15)
+    fast = observe(cols, replace(p, heading_correlation_s=0.4), seed=5)  # its own constant
+    dh = np.angle(np.exp(1j * (fast["heading_rad"] - cols["heading_rad"]))).reshape(n_veh, n)
+    lag1 = np.corrcoef(dh[:, 1:].ravel(), dh[:, :-1].ravel())[0, 1]
+    assert lag1 == pytest.approx(math.exp(-1.0), abs=0.05)
+    assert np.array_equal(fast["x_m"], noisy["x_m"])
     assert np.all(np.abs(noisy["heading_rad"]) <= math.pi)  # wrapped
     assert np.array_equal(noisy["speed_mps"], cols["speed_mps"])
 
@@ -173,7 +178,7 @@ def test_cyclists_and_parked_cars_are_never_targets():
         track("car", 0.0, 40, x0=-20.0, speed=0.5),
         track("bike", 0.0, 40, x0=-20.0, speed=0.5),
         track("parked.0.1", 0.0, 40, x0=-20.0, speed=0.0),
-        track("parked.0.2", 0.0, 40, x0=-20.0, speed=0.0),
+        track("parked.0.2", 0.0, 60, x0=-20.0, speed=0.0),
     )
     target = tracks["vehicle_id"] != "bike"
     w = find_windows(

@@ -7,7 +7,8 @@ behaviour preset's `[perception]` table (sumo/behaviour.py) gives each vehicle's
 heading an error that drifts slowly, as a tracker's does: per vehicle an AR(1) process in
 time, e_k = rho * e_(k-1) + sqrt(1 - rho^2) * sd * xi_k with rho = exp(-dt / correlation_s)
 (dt: the time since the vehicle's previous record; xi standard normal), independently for x,
-y (metres) and heading (degrees, wrapped to (-pi, pi] after adding). The noise is drawn once
+y (metres) and heading (degrees, wrapped to (-pi, pi] after adding; its own time constant
+`heading_correlation_s` when given: a tracker's box heading jitters faster than its centre). The noise is drawn once
 per run from its seed, in (vehicle, time) order, at the period the run was recorded at, so
 every reader of the run (windows, re-renders, the realism report) sees the same tracks.
 data/tracks.read_run applies it; the recorded tracks.parquet keeps SUMO's exact states.
@@ -40,7 +41,9 @@ def observe(
     first[1:] = v[1:] != v[:-1]
     dt = np.zeros(n)
     dt[1:] = t[1:] - t[:-1]
-    rho = np.where(first, 0.0, np.exp(-np.maximum(dt, 0.0) / perception.correlation_s))
+    heading_tau = perception.heading_correlation_s or perception.correlation_s
+    taus = np.array([perception.correlation_s, perception.correlation_s, heading_tau])
+    rho = np.where(first[:, None], 0.0, np.exp(-np.maximum(dt, 0.0)[:, None] / taus))
     gain = np.sqrt(1.0 - rho**2)
     sd = np.array(
         [
@@ -63,8 +66,9 @@ def observe(
 
 
 def _ar1(xi: np.ndarray, rho: np.ndarray, gain: np.ndarray, first: np.ndarray) -> np.ndarray:
-    """e_k = rho_k e_(k-1) + gain_k xi_k over rows sorted by (vehicle, time); a vehicle's
-    first row starts at e = xi. Vectorised over vehicles: one pass per record rank."""
+    """e_k = rho_k e_(k-1) + gain_k xi_k over rows sorted by (vehicle, time), per column
+    (all (n, 3)); a vehicle's first row starts at e = xi. Vectorised over vehicles: one pass
+    per record rank."""
     n = len(xi)
     start = np.flatnonzero(first)
     rank = np.arange(n) - np.repeat(start, np.diff(np.append(start, n)))
@@ -73,7 +77,7 @@ def _ar1(xi: np.ndarray, rho: np.ndarray, gain: np.ndarray, first: np.ndarray) -
     bounds = np.searchsorted(rank[by_rank], np.arange(1, rank.max() + 2 if n else 1))
     for r in range(1, len(bounds)):
         rows = by_rank[bounds[r - 1] : bounds[r]]
-        out[rows] = rho[rows, None] * out[rows - 1] + gain[rows, None] * xi[rows]
+        out[rows] = rho[rows] * out[rows - 1] + gain[rows] * xi[rows]
     return out
 
 

@@ -82,6 +82,7 @@ SPACE: tuple[Lever, ...] = (
     Lever("perception.position_sd_m", 0.0, 0.3),
     Lever("perception.heading_sd_deg", 0.0, 5.0),
     Lever("perception.correlation_s", 0.5, 5.0),
+    Lever("perception.heading_correlation_s", 0.1, 3.0),
 )
 GOAL_FEATURES = (
     *("speed_mps", "accel_long_mps2", "accel_lat_mps2", "yaw_rate_radps", "turn_speed_mps"),

@@ -148,6 +148,7 @@ class Perception:
     position_sd_m: float = 0.0
     heading_sd_deg: float = 0.0
     correlation_s: float = 1.0  # the noise is an AR(1) process with this time constant
+    heading_correlation_s: float = 0.0  # the heading noise's own time constant; 0: the same
 
     @property
     def active(self) -> bool:
