@@ -108,9 +108,10 @@ def find_windows(
     if target is not None:  # every history step of the target must be eligible
         bad = np.concatenate([[0], np.cumsum(~np.asarray(target, dtype=bool)[order])])
         keep &= bad[first + HISTORY_STEPS] - bad[first] == 0
-    for k in np.flatnonzero(keep) if parked_until else ():
-        if vid_sorted[first[k]] in parked_until:
-            leaves = parked_until[vid_sorted[first[k]]]
+    parked = parked_until or {}
+    for k in np.flatnonzero(keep) if parked else ():
+        if vid_sorted[first[k]] in parked:
+            leaves = parked[vid_sorted[first[k]]]
             if leaves is None or leaves >= t_sorted[first[k]] - 1e-9:
                 keep[k] = False  # still parked when the window starts
     # drop windows touching a teleport or collision of the target

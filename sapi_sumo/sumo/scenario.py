@@ -307,8 +307,9 @@ def parse_scenario(data: Mapping[str, Any], name: str, source: str) -> Scenario:
         densities={k: float(v) for k, v in densities.items()},
         source=str(source),
         **_right_of_way(data, source),
-        **({"behaviour": behaviour_from(data["behaviour"], source)} if "behaviour" in data else {}),
     )
+    if "behaviour" in data:
+        scenario = replace(scenario, behaviour=behaviour_from(data["behaviour"], source))
     return scenario
 
 
