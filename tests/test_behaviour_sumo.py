@@ -14,7 +14,7 @@ import tomllib
 from conftest import TINY
 from test_rightofway_sumo import MAIN_TINY_SHA256
 
-from sapi_sumo.config import replace
+from sapi_sumo.config import ConfigError, replace
 from sapi_sumo.data.builder import build_dataset
 from sapi_sumo.data.tracks import read_run
 from sapi_sumo.sumo.behaviour_file import parse_behaviour
@@ -146,3 +146,16 @@ def test_kerb_parking_is_traffic_and_never_a_target(tmp_path):
     assert leaving, "with a 60 s mean stay some car pulls out while the run is recorded"
     moved = [v for v in leaving if np.ptp(cols["x_m"][ids == v]) > 5.0]
     assert moved  # it leaves its space and drives on
+
+
+def test_an_edited_preset_is_another_config(tmp_path):
+    preset = tmp_path / "mine.toml"
+    preset.write_text("[drivers]\ntau_s = 1.2\n")
+    config = replace(TINY, scenarios=("t_priority",), duration_s=12.0, behaviour=str(preset))
+    build_dataset(config, tmp_path / "data", workers=1)
+    pinned = json.loads((tmp_path / "data" / "config.json").read_text())
+    assert pinned["behaviour"]["mine"]["drivers"]["tau_s"]["mean"] == 1.2
+    build_dataset(config, tmp_path / "data", workers=1)  # the same: continued
+    preset.write_text("[drivers]\ntau_s = 1.5\n")
+    with pytest.raises(ConfigError, match="made with another config"):
+        build_dataset(config, tmp_path / "data", workers=1)

@@ -49,6 +49,7 @@ from sapi_sumo.io import (
 )
 from sapi_sumo.parallel import check_backend, check_workers, run_tasks
 from sapi_sumo.progress import progress
+from sapi_sumo.sumo.behaviour import DEFAULT_PRESET
 from sapi_sumo.sumo.binaries import sumo_version
 from sapi_sumo.sumo.family_net import MEMBER_FILES
 from sapi_sumo.sumo.runner import RUN_FILES, check_scenario, run_simulation
@@ -156,8 +157,10 @@ def build_dataset(
     """
     root = Path(root)
     check_backend(backend, ray_address)
-    resolved = {"dataset": to_dict(config), "profile": profile}
     tasks = plan(config, root)
+    # the behaviour presets' settings, not only their names: an edited preset file is
+    # another config (the folder is not continued with it)
+    resolved = {"dataset": to_dict(config), "profile": profile, **_presets(tasks)}
     workers = check_workers(workers if workers is not None else (config.workers or None))
     given = {t.scenario.name: t.scenario for t in tasks if t.network_job is None}
     for scenario in sorted(given.values(), key=lambda s: (s.network, s.name)):
@@ -208,6 +211,11 @@ def build_dataset(
     return manifest
 
 
+def _presets(tasks: list[Task]) -> dict:
+    """{"behaviour": preset name -> its settings} of the runs (plan.behaviours)."""
+    return {"behaviour": behaviours(tasks)["presets"]}
+
+
 def _pin_config(claim, resolved: dict, overwrite: bool) -> dict:
     """`config.json` pins the config of a dataset folder; returns the config in force.
 
@@ -222,7 +230,11 @@ def _pin_config(claim, resolved: dict, overwrite: bool) -> dict:
     # a key the folder's config predates (it was made before the key existed) is its default
     defaults = json.loads(json.dumps(to_dict(DatasetConfig())))
     if isinstance(previous, dict) and isinstance(previous.get("dataset"), dict):
-        if {**defaults, **previous["dataset"]} == wanted["dataset"]:
+        # a folder made before presets existed drove with sumo_default
+        same_behaviour = previous.get("behaviour", wanted.get("behaviour")) == wanted.get(
+            "behaviour"
+        ) or ("behaviour" not in previous and set(wanted["behaviour"]) == {DEFAULT_PRESET})
+        if {**defaults, **previous["dataset"]} == wanted["dataset"] and same_behaviour:
             return previous
     has_results = any(root.glob("*/*.parquet")) or any((root / "tracks").glob("*/run.json"))
     if has_results or (root / "manifest.json").exists():
