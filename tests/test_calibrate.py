@@ -17,7 +17,7 @@ MIAMI = (
     Path(__file__).resolve().parent
     / "data/av2/tests/unit/evaluation/scenario_mining/data/3b3570b4-7b0b-3268-a571-b0889dbf40b6"
 )
-SIZES = {"passenger": {"length_m": {"mean": 4.2, "sd": 0.4}, "width_m": 1.9}}
+SIZES = {"passenger": {"length_m": {"mean": 4.2, "sd": 0.4, "min": 3.0}, "width_m": 1.9}}
 
 
 def test_every_point_of_the_space_is_a_valid_preset():
@@ -48,7 +48,9 @@ def test_a_short_search_writes_the_preset_and_its_history(tmp_path, capsys):
     assert cal["trials"] == 2 and cal["family"] == "urban" and 0 < cal["score"] <= 1
     history = json.loads((tmp_path / "mine.history.json").read_text())
     assert [t["trial"] for t in history["trials"]] == [0, 1]
-    assert cal["score"] == pytest.approx(max(t["score"] for t in history["trials"]), abs=1e-4)
+    best = max(history["trials"], key=lambda t: t["objective"])  # the best by the objective
+    assert cal["objective"] == pytest.approx(best["objective"], abs=1e-4)
+    assert cal["score"] == pytest.approx(best["score"], abs=1e-4)
     assert set(history["w1_iqr"]) == {"calibrated", "sumo_default"}
     assert (tmp_path / "mine.history.png").read_bytes()[:4] == b"\x89PNG"
     # the preset's sizes come from the reference's cars
