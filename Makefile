@@ -41,7 +41,7 @@ overwrite_arg = $(if $(OVERWRITE),--overwrite)
 backend_arg   = $(if $(BACKEND),--backend $(BACKEND))
 train_launch  = $(if $(NPROC),$(PY) -m torch.distributed.run --standalone --nproc_per_node=$(NPROC),$(PY))
 
-.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval realism table export-av2 import-av2 demo test lint docs wheel-check bench gpu-check clean
+.PHONY: setup networks simulate dataset dataset-stats verify train train-all eval realism table export-av2 import-av2 demo test lint docs wheel-check bench gpu-check clean calibrate
 
 setup: $(VENV)/.installed
 
@@ -49,7 +49,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PYTHON_BOOT) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "$(TORCH_SPEC)"
-	$(PY) -m pip install --quiet -e ".[dev,cluster,export,av2,docs]"
+	$(PY) -m pip install --quiet -e ".[dev,cluster,export,av2,docs,calibrate]"
 	$(PY) -m pip install --quiet --no-deps "$(AV2_SPEC)"
 	touch $@
 
@@ -120,6 +120,13 @@ wheel-check: setup
 # Table I over several seeds with a learning-rate sweep per model (hours on a 2-core CPU).
 table: setup
 	$(PY) -m sapi_sumo table --profile $(PROFILE) --data $(DATA) $(MODELS)
+
+# A behaviour preset calibrated against real tracks (docs/behaviour.md); about 10-15 min for 60 trials.
+CAL_FAMILY ?= urban
+CAL_REF    ?= miami
+TRIALS     ?= 60
+calibrate: setup
+	$(PY) -m sapi_sumo calibrate --family $(CAL_FAMILY) --reference $(CAL_REF) --trials $(TRIALS) $(overwrite_arg)
 
 bench: setup
 	$(PY) -m sapi_sumo bench

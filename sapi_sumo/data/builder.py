@@ -44,7 +44,14 @@ from sapi_sumo.data.integrity import (
     sidecar_path,
 )
 from sapi_sumo.data.manifest import build_manifest
-from sapi_sumo.data.plan import NETWORKS, Task, plan, prepare_networks, split_networks
+from sapi_sumo.data.plan import (
+    NETWORKS,
+    Task,
+    behaviours,
+    plan,
+    prepare_networks,
+    split_networks,
+)
 from sapi_sumo.data.policy import apply_policy
 from sapi_sumo.data.samples import samples_table
 from sapi_sumo.data.schema import SPLITS
@@ -59,8 +66,9 @@ from sapi_sumo.io import (
 )
 from sapi_sumo.parallel import check_backend, check_workers, run_tasks
 from sapi_sumo.progress import progress
+from sapi_sumo.sumo.behaviour import DEFAULT_PRESET
 from sapi_sumo.sumo.binaries import sumo_version
-from sapi_sumo.sumo.build import names_a_file, network_copies, resolve_network
+from sapi_sumo.sumo.build import names_a_file, network_copies
 from sapi_sumo.sumo.family_net import MEMBER_FILES
 from sapi_sumo.sumo.runner import RUN_FILES, check_scenario, run_simulation
 
@@ -207,12 +215,15 @@ def build_dataset(
     """
     root = Path(root)
     check_backend(backend, ray_address)
-    resolved = {"dataset": to_dict(config), "profile": profile}
     tasks = plan(config, root)
+    # the behaviour presets' settings, not only their names: an edited preset file is
+    # another config (the folder is not continued with it)
+    resolved = {"dataset": to_dict(config), "profile": profile, **_presets(tasks)}
     workers = check_workers(workers if workers is not None else (config.workers or None))
-    for network in sorted({t.scenario.network for t in tasks if t.network_job is None}):
-        resolve_network(network)  # a broken network fails here, before the folder is touched
-    for scenario in {t.scenario.name: t.scenario for t in tasks if t.network_job is None}.values():
+    given = {t.scenario.name: t.scenario for t in tasks if t.network_job is None}
+    for scenario in sorted(given.values(), key=lambda s: (s.network, s.name)):
+        scenario.net_path()  # a broken network fails here, before the folder is touched
+    for scenario in given.values():
         check_scenario(scenario)  # closures and signal programmes against the network
     t0 = time.perf_counter()
     with claim_folder(root, DATASET_FOLDER, scratch=("config.json",)) as claim:
@@ -249,7 +260,13 @@ def build_dataset(
         if config.max_samples:
             entries = trim(entries, config, root, tasks)
         manifest = build_manifest(
-            name or root.name, config, resolved, entries, sumo_version(), split_networks(tasks)
+            name or root.name,
+            config,
+            resolved,
+            entries,
+            sumo_version(),
+            split_networks(tasks),
+            behaviours(tasks),
         )
         atomic_write_json(root / "manifest.json", manifest)
         for split in SPLITS:  # the manifest now holds every shard's sha256
@@ -303,6 +320,11 @@ def _finished_entries(root: Path, tasks: list[Task]) -> list[dict]:
     return entries
 
 
+def _presets(tasks: list[Task]) -> dict:
+    """{"behaviour": preset name -> its settings} of the runs (plan.behaviours)."""
+    return {"behaviour": behaviours(tasks)["presets"]}
+
+
 def _pin_config(claim, resolved: dict, overwrite: bool) -> dict:
     """`config.json` pins the config of a dataset folder; returns the config in force.
 
@@ -317,7 +339,11 @@ def _pin_config(claim, resolved: dict, overwrite: bool) -> dict:
     # a key the folder's config predates (it was made before the key existed) is its default
     defaults = json.loads(json.dumps(to_dict(DatasetConfig())))
     if isinstance(previous, dict) and isinstance(previous.get("dataset"), dict):
-        if {**defaults, **previous["dataset"]} == wanted["dataset"]:
+        # a folder made before presets existed drove with sumo_default
+        same_behaviour = previous.get("behaviour", wanted.get("behaviour")) == wanted.get(
+            "behaviour"
+        ) or ("behaviour" not in previous and set(wanted["behaviour"]) == {DEFAULT_PRESET})
+        if {**defaults, **previous["dataset"]} == wanted["dataset"] and same_behaviour:
             return previous
     has_results = any(root.glob("*/*.parquet")) or any((root / "tracks").glob("*/run.json"))
     if has_results or (root / "manifest.json").exists():
