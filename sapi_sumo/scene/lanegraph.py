@@ -76,9 +76,17 @@ def reachable_segments(
     pos_m = min(max(float(lane_pos_m), 0.0), lane.length_m)
     intervals: dict[str, list[tuple[float, float]]] = {}
     best_remaining: dict[str, float] = {}
-    search = (graph, vclass, d_m, behind_m, blocked, closed, intervals, best_remaining)
+    search = (
+        forward_lanes(graph, vclass),
+        d_m,
+        behind_m,
+        blocked,
+        closed,
+        intervals,
+        best_remaining,
+    )
     if lane_id not in closed:
-        _add_run(lane, pos_m, *search)
+        _add_run(lane_id, lane.length_m, pos_m, *search)
     if not lane.is_internal:
         for to_left, nb_id in ((True, lane.left_id), (False, lane.right_id)):
             if nb_id is None or not lane.may_change(vclass, to_left):
@@ -87,15 +95,30 @@ def reachable_segments(
             if not neighbour.allows(vclass) or nb_id in closed:
                 continue
             ratio = neighbour.length_m / lane.length_m if lane.length_m > 0 else 0.0
-            _add_run(neighbour, pos_m * ratio, *search)
-    return [(lid, s0, s1) for lid, spans in intervals.items() for s0, s1 in _merge(spans)]
+            _add_run(nb_id, neighbour.length_m, pos_m * ratio, *search)
+    return [
+        (lid, s0, s1)
+        for lid, spans in intervals.items()
+        for s0, s1 in (spans if len(spans) == 1 else _merge(spans))
+    ]
+
+
+@cache
+def forward_lanes(graph: LaneGraph, vclass: str) -> dict[str, tuple[tuple[str, float], ...]]:
+    """Per lane, the successors `vclass` may drive on with their SUMO lengths (cached per
+    network and vClass: the search's inner loop reads only this)."""
+    lanes = graph.lanes
+    return {
+        lane_id: tuple((s, lanes[s].length_m) for s in lane.successors if lanes[s].allows(vclass))
+        for lane_id, lane in lanes.items()
+    }
 
 
 def _add_run(
-    lane: Lane,
+    lane_id: str,
+    length_m: float,
     pos_m: float,
-    graph: LaneGraph,
-    vclass: str,
+    forward: dict[str, tuple[tuple[str, float], ...]],
     d_m: float,
     behind_m: float,
     blocked: frozenset[Step],
@@ -103,23 +126,23 @@ def _add_run(
     intervals: dict[str, list[tuple[float, float]]],
     best_remaining: dict[str, float],
 ) -> None:
-    """Add the lane from pos - behind to pos + d, then everything within d forward of pos."""
-    end_m = min(lane.length_m, pos_m + d_m)
-    intervals.setdefault(lane.lane_id, []).append((max(0.0, pos_m - behind_m), end_m))
-    stack = [(lane, d_m - (lane.length_m - pos_m))]
+    """Add the lane from pos - behind to pos + d, then everything within d forward of pos
+    (depth first; a lane is entered again only with more distance left than before)."""
+    end_m = min(length_m, pos_m + d_m)
+    intervals.setdefault(lane_id, []).append((max(0.0, pos_m - behind_m), end_m))
+    stack = [(lane_id, d_m - (length_m - pos_m))]
     while stack:
         current, remaining_m = stack.pop()
         if remaining_m <= 0.0:
             continue
-        for succ_id in current.successors:
-            succ = graph.lanes[succ_id]
-            if not succ.allows(vclass) or best_remaining.get(succ_id, 0.0) >= remaining_m:
+        for succ_id, succ_length_m in forward[current]:
+            if best_remaining.get(succ_id, 0.0) >= remaining_m:
                 continue
-            if succ_id in closed or (current.lane_id, succ_id) in blocked:
+            if succ_id in closed or (current, succ_id) in blocked:
                 continue
             best_remaining[succ_id] = remaining_m
-            intervals.setdefault(succ_id, []).append((0.0, min(succ.length_m, remaining_m)))
-            stack.append((succ, remaining_m - succ.length_m))
+            intervals.setdefault(succ_id, []).append((0.0, min(succ_length_m, remaining_m)))
+            stack.append((succ_id, remaining_m - succ_length_m))
 
 
 @cache
@@ -225,6 +248,76 @@ def lane_geometry(lane: Lane) -> LaneGeometry | None:
     return LaneGeometry(tuple(points), tuple(cum), tuple(normals), tuple(mitres), ratio)
 
 
+@dataclass(frozen=True)
+class LaneSides:
+    """A lane's strip edges precomputed for one inset (the per-lane offset polylines).
+
+    geom: the centre line (`LaneGeometry`); half_m: the strip's half-width after the inset
+    (at least 1 mm); left / right: per shape vertex, the centre offset by +-half_m along its
+    mitre (`LaneGeometry.mitres`). A piece of the strip takes the vertices between its ends
+    from these and computes only its two end points.
+    """
+
+    geom: LaneGeometry
+    half_m: float
+    left: tuple[tuple[float, float], ...]
+    right: tuple[tuple[float, float], ...]
+
+
+@cache
+def lane_sides(lane: Lane, inset_m: float = 0.0) -> LaneSides | None:
+    """The offset polylines of `lane` for `inset_m` (cached); None if its shape has no length."""
+    geom = lane_geometry(lane)
+    if geom is None:
+        return None
+    half = max(lane.width_m / 2.0 - inset_m, 1e-3)
+    pairs = list(zip(geom.points, geom.mitres, strict=True))
+    left = tuple((cx + ox * half, cy + oy * half) for (cx, cy), (ox, oy) in pairs)
+    right = tuple((cx - ox * half, cy - oy * half) for (cx, cy), (ox, oy) in pairs)
+    return LaneSides(geom, half, left, right)
+
+
+def segment_points(
+    lane: Lane, s_start_m: float, s_end_m: float, inset_m: float = 0.0
+) -> list[tuple[float, float]]:
+    """The vertices of `segment_polygon` as a list of (x, y) (empty for a degenerate piece).
+
+    Positions are SUMO lane positions, mapped onto the shape proportionally to its length.
+    The strip is the centre line offset by +-width/2 (mitred at bends), left side forward
+    then right side back; inset_m shrinks it on all sides (ends and half-width). The
+    vertices between the two ends come from the lane's precomputed sides (`lane_sides`).
+    """
+    sides = lane_sides(lane, inset_m)
+    if sides is None or s_end_m <= s_start_m:
+        return []
+    geom = sides.geom
+    cum = geom.cum_m
+    t0 = max(s_start_m * geom.shape_per_lane_m, 0.0) + inset_m
+    t1 = min(s_end_m * geom.shape_per_lane_m, cum[-1]) - inset_m
+    if t1 - t0 <= 1e-9:
+        return []
+    last = len(cum) - 2  # index of the last piece
+    i0 = min(bisect_right(cum, t0) - 1, last)  # piece holding t0
+    i1 = max(min(bisect_left(cum, t1) - 1, last), 0)  # piece holding t1
+    half, points, normals = sides.half_m, geom.points, geom.normals
+    # the two end points, on the centre line of their piece, offset along its normal
+    (x0, y0), (x1, y1) = points[i0], points[i0 + 1]
+    f = (t0 - cum[i0]) / (cum[i0 + 1] - cum[i0])
+    ax, ay = x0 + (x1 - x0) * f, y0 + (y1 - y0) * f
+    (x0, y0), (x1, y1) = points[i1], points[i1 + 1]
+    f = (t1 - cum[i1]) / (cum[i1 + 1] - cum[i1])
+    bx, by = x0 + (x1 - x0) * f, y0 + (y1 - y0) * f
+    (anx, any_), (bnx, bny) = normals[i0], normals[i1]
+    return [
+        (ax + anx * half, ay + any_ * half),
+        *sides.left[i0 + 1 : i1 + 1],
+        (bx + bnx * half, by + bny * half),
+        (bx - bnx * half, by - bny * half),
+        *sides.right[i1:i0:-1],
+        (ax - anx * half, ay - any_ * half),
+    ]
+
+
 def segment_polygon(
     lane: Lane, s_start_m: float, s_end_m: float, inset_m: float = 0.0
 ) -> np.ndarray:
@@ -234,33 +327,8 @@ def segment_polygon(
     The strip is the centre line offset by +-width/2 (mitred at bends), left side forward
     then right side back. inset_m shrinks it on all sides (ends and half-width), which a
     rasteriser that fills every touched pixel uses to undo its half-pixel growth. Returns an
-    empty (0, 2) array for a degenerate piece.
+    empty (0, 2) array for a degenerate piece. (`segment_points` gives the same vertices as
+    a list.)
     """
-    geom = lane_geometry(lane)
-    if geom is None or s_end_m <= s_start_m:
-        return np.zeros((0, 2))
-    cum, pts = geom.cum_m, geom.points
-    t0 = max(s_start_m * geom.shape_per_lane_m, 0.0) + inset_m
-    t1 = min(s_end_m * geom.shape_per_lane_m, cum[-1]) - inset_m
-    if t1 - t0 <= 1e-9:
-        return np.zeros((0, 2))
-    last = len(cum) - 2  # index of the last piece
-    i0 = min(bisect_right(cum, t0) - 1, last)  # piece holding t0
-    i1 = max(min(bisect_left(cum, t1) - 1, last), 0)  # piece holding t1
-    centre = [_along(geom, i0, t0), *pts[i0 + 1 : i1 + 1], _along(geom, i1, t1)]
-    offsets = [geom.normals[i0], *geom.mitres[i0 + 1 : i1 + 1], geom.normals[i1]]
-    half = max(lane.width_m / 2.0 - inset_m, 1e-3)
-    left = [
-        (cx + ox * half, cy + oy * half) for (cx, cy), (ox, oy) in zip(centre, offsets, strict=True)
-    ]
-    right = [
-        (cx - ox * half, cy - oy * half) for (cx, cy), (ox, oy) in zip(centre, offsets, strict=True)
-    ]
-    return np.array(left + right[::-1], dtype=np.float64)
-
-
-def _along(geom: LaneGeometry, piece: int, t_m: float) -> tuple[float, float]:
-    """Point at shape distance t_m, on piece `piece`."""
-    (x0, y0), (x1, y1) = geom.points[piece], geom.points[piece + 1]
-    frac = (t_m - geom.cum_m[piece]) / (geom.cum_m[piece + 1] - geom.cum_m[piece])
-    return (x0 + (x1 - x0) * frac, y0 + (y1 - y0) * frac)
+    points = segment_points(lane, s_start_m, s_end_m, inset_m)
+    return np.array(points, dtype=np.float64) if points else np.zeros((0, 2))

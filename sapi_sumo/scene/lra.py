@@ -14,28 +14,31 @@ Modes (the dataset's `lra` option):
 Closed lanes are left out of channel 0 in every mode (a closure changes the map itself).
 
 Cache: the static LRA of (lane, position quantised to `pos_step_m`, vClass, behind
-quantised) is one world-vertex array. With signals or closures the key adds the state
-letters of the signalised links out of the static LRA's lanes, and the closed lanes among
-them: blocking a link or closing a lane only removes lanes from the static LRA, so no other
-link or lane can change the result. `cache=False` computes afresh (identical pixels).
+quantised) is one world-vertex array (and its segments, kept for the signal modes). With
+signals or closures the key adds what of the step's right of way the polygons depend on:
+the blocked steps ("signal") or every state letter ("signal_channel"), and the closed lanes.
+Blocking a link or closing a lane only removes lanes from the static LRA, so steps and
+lanes it never reaches change nothing: the whole step's sets give the same polygons as the
+target's own, and cost one summary per step instead of one per target. `cache=False`
+computes afresh (identical pixels).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping, Sequence
+from itertools import chain
 
 import numpy as np
 
 from sapi_sumo.scene.lanegraph import (
-    BLOCKING_STATES,
     NO_LANES,
     Segment,
     Step,
+    blocked_links,
     closed_lanes,
     link_state,
     reachable_segments,
-    segment_polygon,
+    segment_points,
     signal_steps,
 )
 from sapi_sumo.sumo.netreader import LaneGraph
@@ -49,15 +52,6 @@ LraPolygons = tuple[np.ndarray, tuple[tuple[int, int], ...]]
 SignalPolygons = tuple[np.ndarray, tuple[tuple[int, int], ...], tuple[int, ...]]
 NO_SIGNAL: SignalPolygons = (np.zeros((0, 2)), (), ())
 Key = tuple[str, int, str, int]  # lane, quantised position, vClass, quantised behind
-
-
-@dataclass(frozen=True)
-class _StaticInfo:
-    """What the right-of-way key of one static LRA needs: its lanes, and the signalised
-    steps out of them with their (tls id, link index)."""
-
-    lanes: frozenset[str]
-    links: tuple[tuple[Step, tuple[str, int]], ...]
 
 
 class LraCache:
@@ -82,9 +76,11 @@ class LraCache:
         self.d_m, self.pos_step_m, self.behind_m = d_m, pos_step_m, behind_m
         self.inset_m, self.cache, self.max_entries = inset_m, cache, max_entries
         self._static_cache: dict[Key, LraPolygons] = {}
-        self._info_cache: dict[Key, _StaticInfo] = {}
+        self._segments_cache: dict[Key, list[Segment]] = {}  # the static LRA's segments
         self._edit_cache: dict[tuple, tuple[LraPolygons, SignalPolygons]] = {}
         self._closed_cache: dict[frozenset[str], frozenset[str]] = {}
+        # whole-lane strips as vertex pairs, the form `_strips` gathers
+        self._full_points = {k: list(map(tuple, v.tolist())) for k, v in lane_strips.items()}
 
     def closed(self, lane_ids: Iterable[str]) -> frozenset[str]:
         """Closed lane ids plus the internal lanes that lead only into them (cached)."""
@@ -119,21 +115,63 @@ class LraCache:
         lanes as `closed()` returns them.
         """
         key = self.key(lane_id, lane_pos_m, vclass, length_m)
-        uses_signals = self.mode != "static" and bool(signal_states)
-        if not uses_signals and not closed:  # no light in force and nothing closed
+        return self._lookup(key, *self._right_of_way(signal_states, closed))
+
+    def polygons_many(
+        self,
+        lane_ids: Sequence[str],
+        lane_pos_m: np.ndarray,
+        vclass: Sequence[str],
+        length_m: np.ndarray,
+        signal_states: Mapping[str, str] | None = None,
+        closed: frozenset[str] = NO_LANES,
+    ) -> list[tuple[LraPolygons, SignalPolygons]]:
+        """`polygons` of several targets of one step (inputs (K,)): their keys quantised in
+        one pass, the step's right of way summarised once."""
+        step = self.pos_step_m
+        pos_q = np.round(np.asarray(lane_pos_m, dtype=np.float64) / step).astype(np.int64)
+        if self.behind_m is not None:
+            behind_q = [int(round(self.behind_m / step))] * len(lane_ids)
+        else:
+            behind = np.round(np.asarray(length_m, dtype=np.float64) / step)
+            behind_q = behind.astype(np.int64).tolist()
+        keys = zip(lane_ids, pos_q.tolist(), vclass, behind_q, strict=True)
+        states, closed, token = self._right_of_way(signal_states, closed)
+        if self.cache and not states and not closed:  # the common case, inlined
+            cache, out = self._static_cache, []
+            for key in keys:
+                hit = cache.get(key)
+                out.append((hit if hit is not None else self._static(key), NO_SIGNAL))
+            return out
+        return [self._lookup(key, states, closed, token) for key in keys]
+
+    def _right_of_way(
+        self, signal_states: Mapping[str, str] | None, closed: frozenset[str]
+    ) -> tuple[Mapping[str, str], frozenset[str], tuple]:
+        """(the states in force, closed lanes, what of them the polygons depend on).
+
+        States are in force in the signal modes only. The token keys the cache: for
+        "signal" the blocked steps and the closed lanes (a light turning from G to g
+        changes nothing), for "signal_channel" every state letter (they paint channel 2).
+        Steps and lanes the static LRA never reaches change nothing either, so the whole
+        step's sets may stand in for the target's own: the polygons are the same.
+        """
+        states = signal_states if self.mode != "static" and signal_states else {}
+        if self.mode == "signal":
+            return states, closed, (blocked_links(self.graph, states), closed)
+        return states, closed, (tuple(sorted(states.items())), closed)
+
+    def _lookup(
+        self, key: Key, states: Mapping[str, str], closed: frozenset[str], token: tuple
+    ) -> tuple[LraPolygons, SignalPolygons]:
+        if not states and not closed:  # no light in force and nothing closed
             return self._static(key), NO_SIGNAL
-        states = signal_states if uses_signals and signal_states is not None else {}
         if not self.cache:
-            return self._compute(key, states, closed, signal_steps(self.graph))
-        info = self._info_cache.get(key)
-        if info is None:
-            info = self._static_info(key)
-            self._store(self._info_cache, key, info)
-        letters = "".join(link_state(states, link) for _, link in info.links) if states else ""
-        edit_key = (key, letters, closed & info.lanes)
+            return self._compute(key, states, closed)
+        edit_key = (key, token)
         hit = self._edit_cache.get(edit_key)
         if hit is None:
-            hit = self._compute(key, states, edit_key[2], dict(info.links))
+            hit = self._compute(key, states, closed)
             self._store(self._edit_cache, edit_key, hit)
         return hit
 
@@ -165,68 +203,72 @@ class LraCache:
             blocked=blocked, closed=closed,
         )  # fmt: skip
 
+    def _static_segments(self, key: Key) -> list[Segment]:
+        """The static LRA's segments (cached when the cache is on)."""
+        hit = self._segments_cache.get(key) if self.cache else None
+        if hit is None:
+            hit = self._segments(key)
+            if self.cache:
+                self._store(self._segments_cache, key, hit)
+        return hit
+
     def _static(self, key: Key) -> LraPolygons:
         if self.cache:
             hit = self._static_cache.get(key)
             if hit is not None:
                 return hit
-        result = self._strips(self._segments(key))[:2]
+        result = self._strips(self._static_segments(key))[:2]
         if self.cache:
             self._store(self._static_cache, key, result)
         return result
 
-    def _static_info(self, key: Key) -> _StaticInfo:
-        lanes = frozenset(lane for lane, _, _ in self._segments(key))
-        links = tuple(
-            (step, link) for step, link in signal_steps(self.graph).items() if step[0] in lanes
-        )
-        return _StaticInfo(lanes, links)
-
     def _compute(
-        self,
-        key: Key,
-        states: Mapping[str, str],
-        closed: frozenset[str],
-        links: Mapping[Step, tuple[str, int]],
+        self, key: Key, states: Mapping[str, str], closed: frozenset[str]
     ) -> tuple[LraPolygons, SignalPolygons]:
-        """Both channels afresh, looking only at the signalised steps `links`."""
-        static = self._segments(key, closed=closed)
+        """Both channels under this step's states and closures."""
+        static = self._segments(key, closed=closed) if closed else self._static_segments(key)
         channel0 = static
         if self.mode == "signal" and states:
-            blocked = frozenset(
-                step for step, link in links.items() if link_state(states, link) in BLOCKING_STATES
-            )
+            blocked = blocked_links(self.graph, states)
             channel0 = self._segments(key, blocked, closed) if blocked else static
         signal = NO_SIGNAL
         if self.mode == "signal_channel" and states:
             pieces = {lane: (s0, s1) for lane, s0, s1 in static}
             painted = sorted(
                 (SIGNAL_VALUES[letter], b, *pieces[b])
-                for (a, b), link in links.items()
+                for (a, b), link in signal_steps(self.graph).items()
                 if a in pieces
                 and b in pieces
                 and (letter := link_state(states, link)) in SIGNAL_VALUES
             )
             signal = self._strips([(lane, s0, s1) for _, lane, s0, s1 in painted], painted)
+        if channel0 is static and not closed:  # the static LRA's own polygons (cached)
+            return self._static(key), signal
         return self._strips(channel0)[:2], signal
 
     def _strips(self, segments: list[Segment], painted: list | None = None) -> SignalPolygons:
         """World strip polygons of lane segments, stacked, with each one's value (from
-        `painted`, else 255). Pieces too small to draw are dropped."""
-        polygons, values = [], []
+        `painted`, else 255). Pieces too small to draw are dropped. The vertices are
+        gathered as Python pairs and become one array at the end (one conversion per LRA)."""
+        lanes, full = self.graph.lanes, self._full_points
+        points: list[tuple[float, float]] = []
+        ends: list[int] = []
+        values: list[int] = []
         for i, (seg_lane, s0, s1) in enumerate(segments):
-            lane = self.graph.lanes[seg_lane]
+            lane = lanes[seg_lane]
             if s0 <= 0.0 and s1 >= lane.length_m:
-                poly = self.lane_strips[seg_lane]
+                piece = full[seg_lane]
             else:
-                poly = segment_polygon(lane, s0, s1, self.inset_m)
-            if len(poly) >= 3:
-                polygons.append(poly)
+                piece = segment_points(lane, s0, s1, self.inset_m)
+            if len(piece) >= 3:
+                points += piece
+                ends.append(len(points))
                 values.append(painted[i][0] if painted is not None else 255)
-        if not polygons:
+        if not points:
             return NO_SIGNAL
-        ends = np.cumsum([len(p) for p in polygons]).tolist()
-        return np.vstack(polygons), tuple(zip([0] + ends[:-1], ends, strict=True)), tuple(values)
+        verts = np.fromiter(chain.from_iterable(points), np.float64, 2 * len(points))
+        bounds = tuple(zip([0, *ends[:-1]], ends, strict=True))
+        return verts.reshape(-1, 2), bounds, tuple(values)
 
 
 __all__ = ["LRA_MODES", "NO_SIGNAL", "SIGNAL_VALUES", "LraCache", "LraPolygons", "SignalPolygons"]

@@ -218,12 +218,15 @@ class Rasteriser:
             return out
         affine = world_to_pixel_affine(np.stack([x, y], axis=1)[targets], heading[targets], cfg)
         closed = self.lra.closed(closed_lane_ids)
-        both = [
-            self.lra.polygons(
-                lane_ids[t], lane_pos_m[t], vclass[t], length_m[t], signal_states, closed
-            )
-            for t in targets.tolist()
-        ]
+        picked = targets.tolist()
+        both = self.lra.polygons_many(
+            [lane_ids[t] for t in picked],
+            np.asarray(lane_pos_m)[targets],
+            [vclass[t] for t in picked],
+            np.asarray(length_m)[targets],
+            signal_states,
+            closed,
+        )
         self._draw(out[:, 0], affine, [(v, b, None) for (v, b), _ in both])
         if cfg.channels == 3:
             self._draw(out[:, 2], affine, [signal for _, signal in both])
@@ -273,11 +276,15 @@ class Rasteriser:
         frame_idx, veh_idx = np.nonzero(visible)  # frame-major, value-ascending within a frame
         if not len(frame_idx):
             return
-        boxes = _to_fixed(_apply(affine[frame_idx][:, None], corners[veh_idx]))  # (P, 4, 2)
+        boxes = list(_to_fixed(_apply(affine[frame_idx][:, None], corners[veh_idx])))  # (4, 2)s
         box_values = values[order][veh_idx].tolist()
-        images = out[:, 1]
-        for box, k, value in zip(boxes, frame_idx.tolist(), box_values, strict=True):
-            cv2.fillConvexPoly(images[k], box, value, self._line, _SHIFT)
+        # each frame's boxes are a run of `boxes` (frame-major): one image view per frame
+        ends = np.cumsum(np.bincount(frame_idx, minlength=len(targets))).tolist()
+        fill, line, start = cv2.fillConvexPoly, self._line, 0
+        for image, end in zip(out[:, 1], ends, strict=True):
+            for i in range(start, end):
+                fill(image, boxes[i], box_values[i], line, _SHIFT)
+            start = end
 
 
 def _apply(affine: np.ndarray, points: np.ndarray) -> np.ndarray:
