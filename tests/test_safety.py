@@ -705,7 +705,7 @@ def test_a_full_disk_is_one_line_without_traceback(small_profile, tmp_path, caps
     def full(*_args, **_kwargs):
         raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "data"))
 
-    monkeypatch.setattr("sapi_sumo.data.shards.pq.write_table", full)
+    monkeypatch.setattr("sapi_sumo.data.shards.pq.ParquetWriter", full)
     code, err, _ = run(
         ["dataset", "--profile", small_profile, "--data", tmp_path / "data", "--workers", "1"],
         capsys,
@@ -721,7 +721,7 @@ def test_a_bug_is_one_line_and_its_traceback_comes_with_v(
     def broken(_task):
         raise RuntimeError("a bug in the window builder")
 
-    monkeypatch.setattr("sapi_sumo.data.builder.samples_table", broken)
+    monkeypatch.setattr("sapi_sumo.data.builder.run_samples", broken)
     argv = ["dataset", "--profile", small_profile, "--data", tmp_path / "data", "--workers", "1"]
     code, err, _ = run(argv, capsys)
     assert code == 1

@@ -110,6 +110,8 @@ def report(summary: dict) -> None:
     state = "already trained, kept" if summary.get("skipped") else "trained"
     rate = summary.get("train_samples_per_s", math.nan)
     speed = f"; {rate:,.0f} training samples/s" if math.isfinite(rate) else ""
+    if math.isfinite(rate) and summary.get("torch_threads"):
+        speed += f", {summary['torch_threads']} torch thread(s)"
     print(
         f"run: {summary['run_dir']}  ({state}; best val 6 s ADE "
         f"{summary.get('best_val_ade_6s'):.3f} m at epoch {summary.get('best_epoch')}{speed})"

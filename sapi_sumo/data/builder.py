@@ -5,7 +5,10 @@ simulation per process). A task simulates (or reuses) `DATA/tracks/<run_id>/`, c
 rasterises (samples.py) and writes `DATA/<split>/<run_id>.parquet` under a temporary name
 renamed when complete (shards.py). The manifest is written last, from the shards on disk
 (manifest.py), so a killed build restarted with the same config skips finished shards and
-ends with the manifest an uninterrupted build writes. `DATA/config.json` pins the config:
+ends with the manifest an uninterrupted build writes. A profile with `max_samples` (the
+paper's split sizes) runs in two passes: every run is simulated and its samples counted
+first (`count_rows`), then each shard is drawn and written already cut to its share
+(shards.trim's rule), instead of being written whole and rewritten. `DATA/config.json` pins the config:
 another config into the same folder is refused unless `overwrite` is given, and even then
 only files this tool wrote there are replaced (io.py).
 
@@ -28,10 +31,19 @@ from sapi_sumo.config import ConfigError, Interrupted, Terminated, replace, to_d
 from sapi_sumo.data.config import DatasetConfig
 from sapi_sumo.data.manifest import build_manifest
 from sapi_sumo.data.plan import NETWORKS, Task, plan, prepare_networks, split_networks
-from sapi_sumo.data.policy import apply_policy
-from sapi_sumo.data.samples import samples_table
+from sapi_sumo.data.policy import policy_selection
+from sapi_sumo.data.samples import RunSamples, raster_chunks, run_samples
 from sapi_sumo.data.schema import SPLITS
-from sapi_sumo.data.shards import shard_entry, trim, write_shard
+from sapi_sumo.data.shards import (
+    read_back_schema,
+    rows_generated,
+    shard_entry,
+    trim,
+    trim_counts,
+    trim_metadata,
+    trim_rows,
+    write_shard,
+)
 from sapi_sumo.io import (
     FolderKind,
     atomic_write,
@@ -72,32 +84,81 @@ def _dataset_members() -> tuple[str, ...]:
 DATASET_FOLDER = FolderKind("dataset", _dataset_members(), _is_legacy_dataset)
 
 
-def build_shard(task: Task) -> dict:
-    """Simulate (or reuse) one run and write its shard; returns the shard's manifest entry."""
+def build_shard(task: Task, keep: int | None = None) -> dict:
+    """Simulate (or reuse) one run and write its shard; returns the shard's manifest entry.
+
+    keep: how many of the rows the run generates the shard keeps (a trim decided before
+    drawing: evenly spaced rows, as shards.trim keeps); None = all."""
     if task.shard_path.is_file():
         return shard_entry(task, task.shard_path)
     run_simulation(task.spec)
-    table = samples_table(task)
-    if task.config.has_policy:
-        table = apply_policy(table, task.config)
-    write_shard(task.shard_path, table, task.config.rows_per_group)
+    samples = _selected(task, keep)
+    rows_per_group = task.config.rows_per_group
+    chunks = raster_chunks(samples, rows_per_group)
+    write_shard(task.shard_path, chunks, rows_per_group, samples.schema)
     return shard_entry(task, task.shard_path)
 
 
-def shard_files(task: Task) -> dict[str, bytes]:
-    """`build_shard` in a scratch folder of the machine it runs on; returns what it wrote
-    there, {path relative to DATA: bytes}: the shard and the run's tracks files."""
+def count_rows(task: Task) -> int:
+    """The rows the run's shard holds before a trim (simulating the run if needed)."""
+    if task.shard_path.is_file():
+        return rows_generated(task.shard_path)
+    run_simulation(task.spec)
+    return _selected(task, None).rows
+
+
+def _selected(task: Task, keep: int | None) -> RunSamples:
+    """The run's samples the policy keeps, cut to `keep` rows (rasters not drawn yet)."""
+    samples = run_samples(task)
+    if task.config.has_policy:
+        samples = samples.take(*policy_selection(samples.table, task.config))
+    if keep is not None and keep != samples.rows:
+        samples = samples.take(trim_rows(keep, samples.rows), trim_metadata(samples.rows))
+        samples = samples.with_schema(read_back_schema(samples.schema))  # as trim rewrites
+    return samples
+
+
+def shard_files(job: tuple[Task, int | None, dict[str, bytes]]) -> dict[str, bytes]:
+    """`build_shard(task, keep)` in a scratch folder of the machine it runs on, the run's
+    tracks files (if any are given) put there first; returns what it wrote there, {path
+    relative to DATA: bytes}: the shard and the run's tracks files."""
+    task, keep, given = job
     with tempfile.TemporaryDirectory(prefix="sapi-task-") as scratch:
         here = replace(task, root=Path(scratch))
-        build_shard(here)
-        paths = [here.shard_path, *(here.spec.out_dir / name for name in RUN_FILES)]
-        # a run without a [signal] programme writes no signal_programme.add.xml
-        return {str(p.relative_to(scratch)): p.read_bytes() for p in paths if p.is_file()}
+        _put(Path(scratch), given)
+        build_shard(here, keep)
+        return _files(here, [here.shard_path, *(here.spec.out_dir / n for n in RUN_FILES)])
+
+
+def count_files(task: Task) -> tuple[int, dict[str, bytes]]:
+    """`count_rows` in a scratch folder; returns the count and the run's tracks files."""
+    with tempfile.TemporaryDirectory(prefix="sapi-task-") as scratch:
+        here = replace(task, root=Path(scratch))
+        rows = count_rows(here)
+        return rows, _files(here, [here.spec.out_dir / name for name in RUN_FILES])
+
+
+def _files(task: Task, paths: list[Path]) -> dict[str, bytes]:
+    # a run without a [signal] programme writes no signal_programme.add.xml
+    return {str(p.relative_to(task.root)): p.read_bytes() for p in paths if p.is_file()}
+
+
+def _put(root: Path, files: dict[str, bytes]) -> None:
+    for rel, data in files.items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_bytes(data)
 
 
 def land_shard(task: Task, files: dict[str, bytes]) -> dict:
     """Write the files of `shard_files` into DATA, each atomically: the tracks folder
     first (kept if a finished one is there), then the shard; returns its manifest entry."""
+    land_tracks(task, files)
+    atomic_write_bytes(task.shard_path, files[str(task.shard_path.relative_to(task.root))])
+    return shard_entry(task, task.shard_path)
+
+
+def land_tracks(task: Task, files: dict[str, bytes]) -> None:
+    """Write the run's tracks folder from `files` into DATA atomically (kept if finished)."""
     tracks = task.spec.out_dir
     if not (tracks / "run.json").is_file():
 
@@ -109,22 +170,81 @@ def land_shard(task: Task, files: dict[str, bytes]) -> dict:
                     (tmp / name).write_bytes(files[key])
 
         atomic_write(tracks, write_folder)
-    atomic_write_bytes(task.shard_path, files[str(task.shard_path.relative_to(task.root))])
-    return shard_entry(task, task.shard_path)
+
+
+def _tracks_of(task: Task) -> dict[str, bytes]:
+    """The run's tracks files in DATA, to ship with a Ray task."""
+    return _files(task, [task.spec.out_dir / name for name in RUN_FILES])
 
 
 def _finish(
-    todo: list[Task], workers: int | None, backend: str, ray_address: str | None
+    todo: list[Task],
+    workers: int | None,
+    backend: str,
+    ray_address: str | None,
+    keep: dict[str, int] | None = None,
 ) -> Iterator[dict]:
-    """The manifest entry of every task as it finishes, on the chosen backend."""
+    """The manifest entry of every task as it finishes, on the chosen backend; `keep`: run
+    id -> rows its shard keeps (a trim decided before drawing)."""
+    keep = keep or {}
     if backend == "local":
-        for _index, entry in run_tasks(build_shard, todo, check_workers(workers)):
+        jobs = [(t, keep.get(t.spec.run_id)) for t in todo]
+        for _index, entry in run_tasks(_build_job, jobs, check_workers(workers)):
             yield entry
         return
+    # runs counted first have their tracks in DATA already: they travel with the task
+    ray_jobs = [(t, keep.get(t.spec.run_id), _tracks_of(t) if keep else {}) for t in todo]
     for index, files in run_tasks(
-        shard_files, todo, workers, backend=backend, ray_address=ray_address
+        shard_files, ray_jobs, workers, backend=backend, ray_address=ray_address
     ):
         yield land_shard(todo[index], files)
+
+
+def _build_job(job: tuple[Task, int | None]) -> dict:
+    return build_shard(*job)
+
+
+def _count(
+    todo: list[Task], workers: int | None, backend: str, ray_address: str | None
+) -> Iterator[tuple[Task, int]]:
+    """Each task's rows before a trim, as the counts finish (tracks land in DATA)."""
+    if backend == "local":
+        for index, rows in run_tasks(count_rows, todo, check_workers(workers)):
+            yield todo[index], rows
+        return
+    for index, (rows, files) in run_tasks(
+        count_files, todo, workers, backend=backend, ray_address=ray_address
+    ):
+        land_tracks(todo[index], files)
+        yield todo[index], rows
+
+
+def _presize(
+    config: DatasetConfig,
+    tasks: list[Task],
+    todo: list[Task],
+    workers: int | None,
+    backend: str,
+    ray_address: str | None,
+) -> dict[str, int]:
+    """Run id -> rows its shard keeps, for the splits `max_samples` cuts (shards.trim's
+    rule on every run's count): every run to do is simulated and counted first."""
+    generated = {t.spec.run_id: rows_generated(t.shard_path) for t in tasks if t not in todo}
+    bar = progress(total=len(todo), desc="simulate and count", unit="run")
+    try:
+        for task, rows in _count(todo, workers, backend, ray_address):
+            generated[task.spec.run_id] = rows
+            bar.update(1)
+    finally:
+        bar.close()
+    keep: dict[str, int] = {}
+    for split in SPLITS:
+        limit = config.max_samples.get(split)
+        ids = sorted(t.spec.run_id for t in tasks if t.split == split)
+        counts = [generated[i] for i in ids]
+        if limit and sum(counts) > limit:
+            keep.update(zip(ids, trim_counts(counts, limit), strict=True))
+    return keep
 
 
 def build_dataset(
@@ -163,9 +283,13 @@ def build_dataset(
         done = [t for t in tasks if t.shard_path.is_file()]
         todo = [t for t in tasks if not t.shard_path.is_file()]
         entries = [shard_entry(t, t.shard_path) for t in done]
-        bar = progress(total=len(tasks), initial=len(done), desc="dataset", unit="run")
+        bar = None
         try:
-            for entry in _finish(todo, workers, backend, ray_address):
+            keep = None
+            if config.max_samples and todo:
+                keep = _presize(config, tasks, todo, workers, backend, ray_address)
+            bar = progress(total=len(tasks), initial=len(done), desc="dataset", unit="run")
+            for entry in _finish(todo, workers, backend, ray_address, keep):
                 entries.append(entry)
                 bar.update(1)
                 bar.set_postfix_str(f"{entry['run_id']}: {entry['rows']} samples")
@@ -178,7 +302,8 @@ def build_dataset(
                 "run the same command again to finish"
             ) from exc
         finally:
-            bar.close()
+            if bar is not None:
+                bar.close()
         if config.max_samples:
             entries = trim(entries, config, root, tasks)
         manifest = build_manifest(
@@ -222,4 +347,13 @@ def _pin_config(claim, resolved: dict, overwrite: bool) -> dict:
     return wanted
 
 
-__all__ = ["DATASET_FOLDER", "build_dataset", "build_shard", "land_shard", "shard_files"]
+__all__ = [
+    "DATASET_FOLDER",
+    "build_dataset",
+    "build_shard",
+    "count_files",
+    "count_rows",
+    "land_shard",
+    "land_tracks",
+    "shard_files",
+]

@@ -67,6 +67,15 @@ def counts_of(still: np.ndarray, movement: np.ndarray, stops: np.ndarray) -> dic
 def apply_policy(table: pa.Table, config: DatasetConfig) -> pa.Table:
     """The rows of one run's samples table that the policy keeps, with the counts before
     and after in its schema metadata."""
+    rows, metadata = policy_selection(table, config)
+    out = table.take(pa.array(rows))
+    return out.replace_schema_metadata({**(out.schema.metadata or {}), **metadata})
+
+
+def policy_selection(table: pa.Table, config: DatasetConfig) -> tuple[np.ndarray, dict]:
+    """(the rows the policy keeps, ascending; the schema metadata that records its counts).
+
+    Reads only labels and trajectories (no rasters): a build decides before drawing."""
     n = table.num_rows
     history = np.asarray(table.column("history_xy_m").combine_chunks().flatten()).reshape(
         n, HISTORY_STEPS, 2
@@ -105,9 +114,7 @@ def apply_policy(table: pa.Table, config: DatasetConfig) -> pa.Table:
         "before": counts_of(still, movement, stops),
         "after": counts_of(still[keep], movement[keep], stops[keep]),
     }
-    out = table.take(pa.array(np.flatnonzero(keep)))
-    kv = {**(out.schema.metadata or {}), METADATA_KEY: json.dumps(meta, sort_keys=True).encode()}
-    return out.replace_schema_metadata(kv)
+    return np.flatnonzero(keep), {METADATA_KEY: json.dumps(meta, sort_keys=True).encode()}
 
 
 def shard_policy(schema: pa.Schema) -> dict[str, Any] | None:
@@ -143,6 +150,7 @@ __all__ = [
     "add_counts",
     "apply_policy",
     "counts_of",
+    "policy_selection",
     "policy_summary",
     "shard_policy",
     "still_mask",

@@ -9,7 +9,7 @@ metadata, raster shape, row count) and decoded row group by row group into whole
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -38,17 +38,31 @@ DICTIONARY_COLUMNS = (
 )
 
 
-def write_shard(path: Path, table: pa.Table, rows_per_group: int) -> None:
-    atomic_write(
-        path,
-        lambda tmp: pq.write_table(
-            table,
-            tmp,
-            compression="zstd",
-            row_group_size=rows_per_group,
-            use_dictionary=list(DICTIONARY_COLUMNS),
-        ),
-    )
+def write_shard(
+    path: Path,
+    tables: pa.Table | Iterable[pa.Table],
+    rows_per_group: int,
+    schema: pa.Schema | None = None,
+) -> None:
+    """Write one shard atomically: a table, or tables of one `schema` written one after the
+    other (samples.raster_chunks: a run's rows group by group), each cut into row groups of
+    `rows_per_group`. The bytes are those of all the rows written as one table."""
+    if isinstance(tables, pa.Table):
+        schema, tables = tables.schema, [tables]
+    if schema is None:
+        raise ValueError("write_shard: tables given one by one need their schema")
+
+    def write(tmp: Path) -> None:
+        options = {"compression": "zstd", "use_dictionary": list(DICTIONARY_COLUMNS)}
+        with pq.ParquetWriter(tmp, schema, **options) as writer:
+            empty = True
+            for table in tables:
+                writer.write_table(table, row_group_size=rows_per_group)
+                empty = False
+            if empty:  # as pq.write_table writes a table without rows
+                writer.write_table(schema.empty_table(), row_group_size=rows_per_group)
+
+    atomic_write(path, write)
 
 
 def shard_entry(task: Task, path: Path) -> dict:
@@ -81,27 +95,54 @@ def shard_entry(task: Task, path: Path) -> dict:
     }
 
 
+def trim_counts(generated: Sequence[int], limit: int) -> list[int]:
+    """Rows each shard keeps of a split cut to `limit`: shares proportional to the rows
+    generated (shards in run id order), the remainder to the largest fractions."""
+    total = sum(generated)
+    keep = [g * limit // total for g in generated]
+    for i in sorted(range(len(generated)), key=lambda i: -(generated[i] * limit % total))[
+        : limit - sum(keep)
+    ]:
+        keep[i] += 1
+    return keep
+
+
+def trim_rows(n_keep: int, generated: int) -> np.ndarray:
+    """The rows (ascending) a shard of `generated` rows keeps: `n_keep` evenly spaced."""
+    return np.unique(np.floor(np.arange(n_keep) * generated / max(n_keep, 1)).astype(np.int64))
+
+
+def read_back_schema(schema: pa.Schema) -> pa.Schema:
+    """`schema` as a table read back from a shard has it (list items become "element"):
+    a trim rewrote what it read, so a shard written already trimmed takes this one."""
+    sink = pa.BufferOutputStream()
+    pq.write_table(schema.empty_table(), sink)
+    return pq.read_schema(pa.BufferReader(sink.getvalue()))
+
+
+def trim_metadata(generated: int) -> dict[bytes, bytes]:
+    """The schema metadata a trimmed shard carries: the rows it was generated with."""
+    return {b"rows_generated": str(generated).encode()}
+
+
 def trim(entries: list[dict], config: DatasetConfig, root: Path, tasks: list[Task]) -> list[dict]:
     """Cut splits down to `max_samples` (deterministic: evenly spaced rows of every shard).
 
     Each shard keeps a share proportional to the rows it was generated with (recorded in its
     metadata as `rows_generated`), so re-running a trim, or a killed one, gives the same result.
+    A build that knew the split sizes before drawing (builder.py) wrote its shards trimmed
+    already; this rewrites only shards that hold another count.
     """
     by_task = {str(t.shard_path.relative_to(root)): t for t in tasks}
     out = []
     for split in SPLITS:
         group = sorted((e for e in entries if e["split"] == split), key=lambda e: e["run_id"])
         limit = config.max_samples.get(split)
-        generated = [_rows_generated(root / e["path"]) for e in group]
-        total = sum(generated)
-        if not limit or total <= limit:
+        generated = [rows_generated(root / e["path"]) for e in group]
+        if not limit or sum(generated) <= limit:
             out += group
             continue
-        keep = [g * limit // total for g in generated]
-        for i in sorted(range(len(group)), key=lambda i: -(generated[i] * limit % total))[
-            : limit - sum(keep)
-        ]:
-            keep[i] += 1
+        keep = trim_counts(generated, limit)
         for entry, gen, n_keep in zip(group, generated, keep, strict=True):
             path = root / entry["path"]
             if entry["rows"] != n_keep:
@@ -110,14 +151,10 @@ def trim(entries: list[dict], config: DatasetConfig, root: Path, tasks: list[Tas
                     raise ConfigError(
                         f"{path}: trimmed shard does not match its metadata; rebuild it"
                     )
-                rows = np.unique(
-                    np.floor(np.arange(n_keep) * gen / max(n_keep, 1)).astype(np.int64)
-                )
-                meta = dict(table.schema.metadata or {})
-                meta[b"rows_generated"] = str(gen).encode()
+                meta = {**(table.schema.metadata or {}), **trim_metadata(gen)}
                 write_shard(
                     path,
-                    table.take(pa.array(rows)).replace_schema_metadata(meta),
+                    table.take(pa.array(trim_rows(n_keep, gen))).replace_schema_metadata(meta),
                     config.rows_per_group,
                 )
                 entry = shard_entry(by_task[entry["path"]], path)
@@ -125,7 +162,8 @@ def trim(entries: list[dict], config: DatasetConfig, root: Path, tasks: list[Tas
     return out
 
 
-def _rows_generated(path: Path) -> int:
+def rows_generated(path: Path) -> int:
+    """The rows a shard was generated with (before a trim)."""
     meta = pq.read_schema(path).metadata or {}
     return int(meta.get(b"rows_generated", pq.read_metadata(path).num_rows))
 
@@ -279,10 +317,15 @@ __all__ = [
     "open_shard",
     "read_group",
     "read_sample",
+    "read_back_schema",
     "read_sample_raster",
     "read_split_arrays",
     "read_split_table",
+    "rows_generated",
     "shard_entry",
     "trim",
+    "trim_counts",
+    "trim_metadata",
+    "trim_rows",
     "write_shard",
 ]

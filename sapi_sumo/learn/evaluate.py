@@ -22,6 +22,7 @@ from sapi_sumo.data.manifest import DatasetInfo
 from sapi_sumo.data.policy import still_mask
 from sapi_sumo.data.shards import read_split_table
 from sapi_sumo.horizon import STEP_S
+from sapi_sumo.learn.allocator import keep_freed_memory
 from sapi_sumo.learn.device import resolve_device, to_device
 from sapi_sumo.learn.loss import model_loss
 from sapi_sumo.learn.metrics import (
@@ -35,6 +36,7 @@ from sapi_sumo.learn.metrics import (
 )
 from sapi_sumo.learn.predict import BREAKDOWN_COLUMNS, predict_split
 from sapi_sumo.learn.run_folder import read_run_config
+from sapi_sumo.learn.threads import use_threads
 from sapi_sumo.models.multimodal import most_probable
 from sapi_sumo.models.registry import model_title, paper_rank
 from sapi_sumo.progress import progress
@@ -145,7 +147,22 @@ def evaluate_runs(
     """
     if not run_dirs:
         raise ConfigError("no run folders to evaluate")
-    dev = resolve_device(device)
+    keep_freed_memory()  # a batch of 256 rasters as float32 is 113 MB (allocator.py)
+    threads = torch.get_num_threads()
+    use_threads()  # chosen from the usable cores (threads.py)
+    try:
+        return _evaluate_runs(run_dirs, dataset, split, resolve_device(device), batch_size)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _evaluate_runs(
+    run_dirs: Sequence[str | Path],
+    dataset: DatasetInfo,
+    split: str,
+    dev: torch.device,
+    batch_size: int,
+) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
     paths = [Path(p) for p in run_dirs]
     labels = _unique_labels(paths)
     entries: list[dict[str, Any]] = []

@@ -33,11 +33,13 @@ from sapi_sumo.config import ConfigError
 from sapi_sumo.data.manifest import DatasetInfo, open_dataset
 from sapi_sumo.data.stream import ShardStream, make_loader
 from sapi_sumo.io import claim_folder
+from sapi_sumo.learn.allocator import keep_freed_memory
 from sapi_sumo.learn.checkpoint import capture_rng, load_checkpoint, restore_rng, save_checkpoint
 from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
 from sapi_sumo.learn.distributed import ONE_PROCESS, Ranks
 from sapi_sumo.learn.evaluate import evaluate_batches
 from sapi_sumo.learn.loss import model_loss
+from sapi_sumo.learn.optim import make_optimizer
 from sapi_sumo.learn.run_folder import (
     RUN_FOLDER,
     log_metrics_row,
@@ -48,6 +50,7 @@ from sapi_sumo.learn.run_folder import (
     write_curves,
     write_metrics,
 )
+from sapi_sumo.learn.threads import use_threads
 from sapi_sumo.learn.train_config import TrainConfig, lr_at
 from sapi_sumo.models.base import TrajectoryModel
 from sapi_sumo.models.registry import create_model
@@ -103,8 +106,8 @@ def train(
     ranks.check_batch(config.batch_size)
     device = ranks.device(resolve_device(config.device))
     threads = torch.get_num_threads()
-    if config.num_threads:
-        torch.set_num_threads(config.num_threads)
+    use_threads(config.num_threads)  # chosen from the usable cores unless set (threads.py)
+    keep_freed_memory()  # big batch tensors reuse freed memory (allocator.py)
     try:
         seed_everything(config.seed)
         model = create_model(
@@ -154,9 +157,7 @@ def _fit(
     net = ranks.wrap(model, device)  # what trains: DDP around `model` under torchrun
     train_loader, stream, batches = _train_loader(dataset, config, device, ranks)
     total_steps = config.epochs * batches
-    optimizer = torch.optim.AdamW(
-        model.parameters(), lr=config.lr, weight_decay=config.weight_decay
-    )
+    optimizer = make_optimizer(model.parameters(), config)
     scaler = torch.amp.GradScaler(device.type, enabled=config.amp and device.type == "cuda")
 
     def validate() -> dict[str, float]:  # on rank 0; every rank gets the numbers
@@ -406,6 +407,7 @@ def _summary(run_dir: Path, model: str, state: Progress, skipped: bool = False) 
         "skipped": skipped,
         # global samples (batches x train.batch_size) per second of training steps, this call
         "train_samples_per_s": state.samples / state.train_s if state.train_s else math.nan,
+        "torch_threads": torch.get_num_threads(),  # this run's (threads.py), per process
     }
 
 

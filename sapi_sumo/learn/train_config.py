@@ -44,7 +44,8 @@ class TrainConfig:
     amp: bool = True  # mixed precision, CUDA only
     max_train_batches_per_epoch: int = 0  # 0 = all (time-boxing on CPU)
     eval_every_epochs: int = 1
-    num_threads: int = 0  # torch CPU threads; 0 = torch default
+    num_threads: int = 0  # torch CPU threads; 0 = chosen from the usable cores (threads.py)
+    fused_optimizer: bool = False  # AdamW's fused kernel: faster, other last bits (optim.py)
 
     def __post_init__(self) -> None:
         for key in ("epochs", "batch_size", "eval_every_epochs"):
