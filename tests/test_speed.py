@@ -148,3 +148,31 @@ def test_every_bench_section_resolves_and_an_unknown_one_is_one_line(capsys):
         assert callable(section(name)), name
     assert cli(["bench", "--only", "nonsense"]) == 2
     assert "unknown section" in capsys.readouterr().err
+
+
+def test_channels_last_and_cpu_bf16_train_and_keep_the_checkpoint_format():
+    from sapi_sumo.learn.cpu_speed import use_channels_last
+    from sapi_sumo.learn.train import train_epoch
+
+    config = TrainConfig(lr=0.001, channels_last=True, cpu_bf16=True, warmup_fraction=0.0)
+    torch.manual_seed(0)
+    model = use_channels_last(create_model("resnet34", raster_hw=(32, 16)), config)
+    assert model.stem.weight.is_contiguous(memory_format=torch.channels_last)
+    gen = torch.Generator().manual_seed(1)
+    batch = {
+        "raster": torch.randint(0, 256, (4, 12, 2, 32, 16), dtype=torch.uint8, generator=gen),
+        "history": torch.randn(4, 12, 2, generator=gen),
+        "future": torch.randn(4, 15, 2, generator=gen),
+    }
+    optimizer = make_optimizer(model.parameters(), config)
+    scaler = torch.amp.GradScaler("cpu", enabled=False)
+    before = model.head_fc2.weight.detach().clone()
+    _, loss, _ = train_epoch(model, [batch], optimizer, scaler, config, step=0, total_steps=1)
+    assert math.isfinite(loss) and not torch.equal(before, model.head_fc2.weight)
+    plain = create_model("resnet34", raster_hw=(32, 16))
+    plain.load_state_dict(model.state_dict())  # same keys, float32 values
+    assert all(p.dtype == torch.float32 for p in plain.parameters())
+    with torch.no_grad():
+        a = model.eval()(batch["raster"], batch["history"])
+        b = plain.eval()(batch["raster"], batch["history"])
+    assert torch.allclose(a, b, atol=1e-4)

@@ -281,7 +281,7 @@ def build_dataset(
         resolved = _pin_config(claim, resolved, overwrite)
         prepare_networks(tasks, workers)  # members, imports, crops: DATA/networks/
         done = [t for t in tasks if t.shard_path.is_file()]
-        todo = [t for t in tasks if not t.shard_path.is_file()]
+        todo = sorted((t for t in tasks if not t.shard_path.is_file()), key=_expected_cost)
         entries = [shard_entry(t, t.shard_path) for t in done]
         bar = None
         try:
@@ -317,6 +317,15 @@ def build_dataset(
         time.perf_counter() - t0,
     )
     return manifest
+
+
+def _expected_cost(task: Task) -> float:
+    """Sort key putting the busiest runs first (the vehicles they insert per hour), so the
+    workers' last tasks are short ones: the order shards are written in is free (every shard
+    is its own file; the manifest sorts them)."""
+    s = task.scenario
+    demand = sum(a.vehicles_per_hour for a in s.approaches) or s.source_vehicles_per_hour
+    return -s.density_factor(task.density)[1] * demand
 
 
 def _pin_config(claim, resolved: dict, overwrite: bool) -> dict:

@@ -63,7 +63,7 @@ def table_hours(rates: dict[str, float], train_samples: int) -> dict[str, float]
     out = {}
     for name, rate in rates.items():
         lrs = table.get("lrs", [0.0003, 0.001, 0.003])
-        if name == "resnet34":  # its own lrs (0.003 diverged); the budget is the full one
+        if name.startswith("resnet34"):  # its own lrs (0.003 diverged); the full budget
             lrs = table.get("per_model", {}).get("resnet34", {}).get("lrs", lrs)
         epochs = len(lrs) * table.get("sweep_epochs", 2) + len(table.get("seeds", [1, 2, 3])) * (
             table.get("epochs", 12)
@@ -92,6 +92,13 @@ def bench_train(work: Path) -> dict[str, str]:
             key = f"{name}: training samples/s ({params:,} params, {chosen.threads} thr{goal})"
             out[key] = f"{rates[name]:,.0f}"
         out[f"{name}: latency at batch 1 (ms)"] = f"{_latency_ms(model, batches[0]):.2f}"
+    fast = replace(config, channels_last=True, cpu_bf16=True)  # the profile's ResNet34 options
+    rates["resnet34 (channels-last, bf16)"] = training_rate(
+        "resnet34", batches, fast, chosen.threads
+    )
+    out["resnet34: training samples/s, channels-last + bf16 autocast"] = (
+        f"{rates['resnet34 (channels-last, bf16)']:,.0f}"
+    )
     fused = replace(config, fused_optimizer=True)
     out["sapi: training samples/s, fused optimiser"] = (
         f"{training_rate('sapi', batches, fused, chosen.threads):,.0f}"
@@ -101,11 +108,11 @@ def bench_train(work: Path) -> dict[str, str]:
             f"{training_rate('sapi', batches, config, threads):,.0f}"
         )
     hours = table_hours(rates, info.split_rows("train"))
-    others = sum(h for name, h in hours.items() if name != "resnet34")
-    if "resnet34" in hours:
-        out["Table I ResNet34 row, full budget (h of training; goal <= the other rows')"] = (
-            f"{hours['resnet34']:.1f} (other rows {others:.1f})"
-        )
+    others = sum(h for name, h in hours.items() if not name.startswith("resnet34"))
+    out["Table I ResNet34 row, full budget, fp32 / channels-last + bf16 (h of training)"] = (
+        f"{hours['resnet34']:.1f} / {hours['resnet34 (channels-last, bf16)']:.1f}"
+    )
+    out["Table I other learned rows together, full budget (h; the ResNet34 goal)"] = f"{others:.1f}"
     ratio = measure_loader_ratio(info.root, "sapi", batches=20, device="cpu")
     out[f"loader ratio, SAPI (memory / real loader, goal >= {LOADER_GOAL})"] = (
         f"{ratio['ratio']:.2f}"

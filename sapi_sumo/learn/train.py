@@ -35,6 +35,7 @@ from sapi_sumo.data.stream import ShardStream, make_loader
 from sapi_sumo.io import claim_folder
 from sapi_sumo.learn.allocator import keep_freed_memory
 from sapi_sumo.learn.checkpoint import capture_rng, load_checkpoint, restore_rng, save_checkpoint
+from sapi_sumo.learn.cpu_speed import autocast_for, use_channels_last
 from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
 from sapi_sumo.learn.distributed import ONE_PROCESS, Ranks
 from sapi_sumo.learn.evaluate import evaluate_batches
@@ -153,7 +154,7 @@ def _fit(
     ranks: Ranks,
 ) -> dict[str, Any]:
     """The training loop: epochs of optimiser steps, validation, checkpoints, early stop."""
-    model.to(device)
+    use_channels_last(model.to(device), config)  # if the config asks (cpu_speed.py)
     net = ranks.wrap(model, device)  # what trains: DDP around `model` under torchrun
     train_loader, stream, batches = _train_loader(dataset, config, device, ranks)
     total_steps = config.epochs * batches
@@ -266,7 +267,7 @@ def train_epoch(
         for group in optimizer.param_groups:
             group["lr"] = lr
         raster, history, future = to_device(batch, device)
-        with torch.autocast(device.type, dtype=torch.float16, enabled=scaler.is_enabled()):
+        with autocast_for(device, scaler, config):  # AMP on CUDA, bf16 on CPU if asked
             pred = model(raster, history)  # (B, 15, 2) metres, or K modes + logits
         loss = model_loss(pred, future, config.huber_delta_m)  # the loss the output needs
         optimizer.zero_grad(set_to_none=True)

@@ -46,6 +46,8 @@ class TrainConfig:
     eval_every_epochs: int = 1
     num_threads: int = 0  # torch CPU threads; 0 = chosen from the usable cores (threads.py)
     fused_optimizer: bool = False  # AdamW's fused kernel: faster, other last bits (optim.py)
+    channels_last: bool = False  # Conv2d weights channels-last on CPU (cpu_speed.py)
+    cpu_bf16: bool = False  # bfloat16 autocast of the forward pass on CPU (cpu_speed.py)
 
     def __post_init__(self) -> None:
         for key in ("epochs", "batch_size", "eval_every_epochs"):
