@@ -176,3 +176,34 @@ def test_channels_last_and_cpu_bf16_train_and_keep_the_checkpoint_format():
         a = model.eval()(batch["raster"], batch["history"])
         b = plain.eval()(batch["raster"], batch["history"])
     assert torch.allclose(a, b, atol=1e-4)
+
+
+def _fill_as_written(values, group, reverse):
+    out = values.copy()
+    idx = range(len(values) - 1, -1, -1) if reverse else range(len(values))
+    current, current_group = "", None
+    for i in idx:
+        if group[i] != current_group:
+            current, current_group = "", group[i]
+        if values[i]:
+            current = values[i]
+        out[i] = current
+    return out
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_the_vectorised_fill_equals_the_loop(reverse):
+    from sapi_sumo.data.windows import _fill, _per_run_of_equal
+
+    rng = np.random.default_rng(3)
+    for n in (0, 1, 7, 300):
+        group = np.sort(rng.integers(0, 12, n)).astype(str)
+        values = rng.choice(np.array(["", "", "left", "straight", "r"]), n)
+        got = _fill(values, group, reverse)
+        assert got.dtype == values.dtype and np.array_equal(
+            got, _fill_as_written(values, group, reverse)
+        )
+        lanes = np.sort(rng.choice(np.array(["a", "bb", ":c_0", "d"]), n))
+        want = np.array([len(v) * "x" for v in lanes])
+        got = _per_run_of_equal(lanes, lambda v: len(v) * "x")
+        assert got.dtype == want.dtype and np.array_equal(got, want)

@@ -167,7 +167,7 @@ def render_frames(samples: RunSamples) -> tuple[np.ndarray, np.ndarray]:
         height_px=cfg.height_px, width_px=cfg.width_px, metres_per_px=cfg.metres_per_px,
         d_m=cfg.d_m, lra=cfg.lra,
     )  # fmt: skip
-    rasteriser = Rasteriser(samples.graph, raster_cfg)
+    rasteriser = _rasteriser(samples.graph, raster_cfg)
     time_s = cols["time_s"]
     step_order = np.argsort(time_s, kind="stable")
     bounds = np.flatnonzero(np.diff(time_s[step_order])) + 1
@@ -195,6 +195,23 @@ def render_frames(samples: RunSamples) -> tuple[np.ndarray, np.ndarray]:
             closed_lane_ids=closed_now,
         )
     return frames, frame_of[samples.history_rows]
+
+
+_RASTERISERS: dict[tuple[int, RasterConfig], Rasteriser] = {}
+
+
+def _rasteriser(graph: Any, config: RasterConfig) -> Rasteriser:
+    """One rasteriser per network and raster config in this process, so its LRA cache
+    outlives a run: the runs of a network a worker builds one after the other share most of
+    their cache keys (lane, position, vClass, length), and the cache is exact (the same
+    pixels as computed afresh), so reusing it changes nothing but the time."""
+    key = (id(graph), config)
+    hit = _RASTERISERS.get(key)
+    if hit is None or hit.graph is not graph:  # (an id may be reused once a graph is gone)
+        if len(_RASTERISERS) >= 2:
+            _RASTERISERS.clear()
+        hit = _RASTERISERS[key] = Rasteriser(graph, config)
+    return hit
 
 
 def raster_chunks(samples: RunSamples, rows_per_group: int) -> Iterator[pa.Table]:

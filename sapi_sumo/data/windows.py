@@ -77,8 +77,8 @@ def find_windows(
 
     # movement per record: direction of the next intersection-internal lane (backward fill),
     # falling back to the previous one; "none" when the vehicle never crosses a junction
-    record_dir = np.array(
-        [DIRECTION_TO_MOVEMENT.get(internal_direction.get(ln, ""), "") for ln in lane]
+    record_dir = _per_run_of_equal(
+        lane, lambda ln: DIRECTION_TO_MOVEMENT.get(internal_direction.get(ln, ""), "")
     )
     next_dir = _fill(record_dir, vid_sorted, reverse=True)
     prev_dir = _fill(record_dir, vid_sorted, reverse=False)
@@ -125,18 +125,29 @@ def _is_internal(edge_ids: np.ndarray) -> np.ndarray:
     return np.char.startswith(edge_ids.astype(str), ":")
 
 
+def _per_run_of_equal(values: np.ndarray, fn) -> np.ndarray:
+    """np.array([fn(v) for v in values]), with fn called once per run of equal neighbours
+    (a vehicle's records repeat its lane for many steps)."""
+    if not len(values):
+        return np.array([fn(v) for v in values])
+    starts = np.flatnonzero(np.r_[True, values[1:] != values[:-1]])
+    mapped = np.array([fn(v) for v in values[starts]])
+    return mapped[np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(values)]))]
+
+
 def _fill(values: np.ndarray, group: np.ndarray, reverse: bool) -> np.ndarray:
-    """Carry the last non-empty string forward (or backward) within each group."""
-    out = values.copy()
-    idx = range(len(values) - 1, -1, -1) if reverse else range(len(values))
-    current, current_group = "", None
-    for i in idx:
-        if group[i] != current_group:
-            current, current_group = "", group[i]
-        if values[i]:
-            current = values[i]
-        out[i] = current
-    return out
+    """Carry the last non-empty string forward (or backward) within each run of equal
+    `group` values (vectorised: the last non-empty index so far, unless it lies before
+    the run's start)."""
+    if reverse:
+        return _fill(values[::-1], group[::-1], reverse=False)[::-1]
+    n = len(values)
+    if not n:
+        return values.copy()
+    index = np.arange(n)
+    run_start = np.maximum.accumulate(np.where(np.r_[True, group[1:] != group[:-1]], index, 0))
+    last = np.maximum.accumulate(np.where(values != "", index, -1))
+    return np.where(last >= run_start, values[np.maximum(last, 0)], "").astype(values.dtype)
 
 
 assert FUTURE_STEPS == WINDOW_STEPS - HISTORY_STEPS

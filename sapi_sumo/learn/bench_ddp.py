@@ -19,6 +19,7 @@ def bench_ddp(work: Path) -> dict[str, str]:
     data, out, where = default_dataset(work), {}, Path(sapi_sumo.__file__).resolve().parent.parent
     torchrun = ["-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2"]
     runs = {"1 process": [], "1 process, 1 thread": ["--train.num_threads=1"], "2 processes": []}
+    # "1 process" takes the thread count a run chooses (threads.py); its summary says which
     for label, extra in runs.items():
         argv = [sys.executable, *(torchrun if label == "2 processes" else []), "-m", "sapi_sumo"]
         argv += ["train", "--profile", "default", "--data", str(data), "--epochs", "1", *extra]

@@ -252,7 +252,7 @@ class LraCache:
         gathered as Python pairs and become one array at the end (one conversion per LRA)."""
         lanes, full = self.graph.lanes, self._full_points
         points: list[tuple[float, float]] = []
-        ends: list[int] = []
+        bounds: list[tuple[int, int]] = []
         values: list[int] = []
         for i, (seg_lane, s0, s1) in enumerate(segments):
             lane = lanes[seg_lane]
@@ -261,14 +261,14 @@ class LraCache:
             else:
                 piece = segment_points(lane, s0, s1, self.inset_m)
             if len(piece) >= 3:
+                start = len(points)
                 points += piece
-                ends.append(len(points))
+                bounds.append((start, len(points)))
                 values.append(painted[i][0] if painted is not None else 255)
         if not points:
             return NO_SIGNAL
         verts = np.fromiter(chain.from_iterable(points), np.float64, 2 * len(points))
-        bounds = tuple(zip([0, *ends[:-1]], ends, strict=True))
-        return verts.reshape(-1, 2), bounds, tuple(values)
+        return verts.reshape(-1, 2), tuple(bounds), tuple(values)
 
 
 __all__ = ["LRA_MODES", "NO_SIGNAL", "SIGNAL_VALUES", "LraCache", "LraPolygons", "SignalPolygons"]
