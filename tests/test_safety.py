@@ -721,7 +721,7 @@ def test_a_bug_is_one_line_and_its_traceback_comes_with_v(
     def broken(_task):
         raise RuntimeError("a bug in the window builder")
 
-    monkeypatch.setattr("sapi_sumo.data.builder.run_samples", broken)
+    monkeypatch.setattr("sapi_sumo.data.presize.run_samples", broken)
     argv = ["dataset", "--profile", small_profile, "--data", tmp_path / "data", "--workers", "1"]
     code, err, _ = run(argv, capsys)
     assert code == 1

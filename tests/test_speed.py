@@ -151,31 +151,42 @@ def test_every_bench_section_resolves_and_an_unknown_one_is_one_line(capsys):
 
 
 def test_channels_last_and_cpu_bf16_train_and_keep_the_checkpoint_format():
+    """At the profiles' 96 x 48 rasters, with freed memory full of NaN before every step:
+    torch 2.13's bf16 stride-2 convolution read uninitialised memory on a 4 x 2 input
+    (cpu_speed.py), so this checks the sizes the profiles use stay finite."""
     from sapi_sumo.learn.cpu_speed import use_channels_last
     from sapi_sumo.learn.train import train_epoch
 
     config = TrainConfig(lr=0.001, channels_last=True, cpu_bf16=True, warmup_fraction=0.0)
     torch.manual_seed(0)
-    model = use_channels_last(create_model("resnet34", raster_hw=(32, 16)), config)
+    model = use_channels_last(create_model("resnet34", raster_hw=(96, 48)), config)
     assert model.stem.weight.is_contiguous(memory_format=torch.channels_last)
     gen = torch.Generator().manual_seed(1)
-    batch = {
-        "raster": torch.randint(0, 256, (4, 12, 2, 32, 16), dtype=torch.uint8, generator=gen),
-        "history": torch.randn(4, 12, 2, generator=gen),
-        "future": torch.randn(4, 15, 2, generator=gen),
-    }
+    batches = [
+        {
+            "raster": torch.randint(0, 256, (b, 12, 2, 96, 48), dtype=torch.uint8, generator=gen),
+            "history": torch.randn(b, 12, 2, generator=gen),
+            "future": torch.randn(b, 15, 2, generator=gen),
+        }
+        for b in (4, 1, 3)
+    ]
     optimizer = make_optimizer(model.parameters(), config)
     scaler = torch.amp.GradScaler("cpu", enabled=False)
     before = model.head_fc2.weight.detach().clone()
-    _, loss, _ = train_epoch(model, [batch], optimizer, scaler, config, step=0, total_steps=1)
-    assert math.isfinite(loss) and not torch.equal(before, model.head_fc2.weight)
-    plain = create_model("resnet34", raster_hw=(32, 16))
+    for batch in batches:
+        for n in (1 << 16, 1 << 20):  # freed blocks full of NaN bits
+            del_me = torch.full((n,), float("nan"))
+            del del_me
+        _, loss, _ = train_epoch(model, [batch], optimizer, scaler, config, step=0, total_steps=3)
+        assert math.isfinite(loss)
+    assert not torch.equal(before, model.head_fc2.weight)
+    plain = create_model("resnet34", raster_hw=(96, 48))
     plain.load_state_dict(model.state_dict())  # same keys, float32 values
     assert all(p.dtype == torch.float32 for p in plain.parameters())
     with torch.no_grad():
-        a = model.eval()(batch["raster"], batch["history"])
-        b = plain.eval()(batch["raster"], batch["history"])
-    assert torch.allclose(a, b, atol=1e-4)
+        a = model.eval()(batches[0]["raster"], batches[0]["history"])
+        b = plain.eval()(batches[0]["raster"], batches[0]["history"])
+    assert torch.allclose(a, b, rtol=1e-4, atol=1e-4)
 
 
 def _fill_as_written(values, group, reverse):

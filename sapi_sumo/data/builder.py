@@ -6,9 +6,8 @@ rasterises (samples.py) and writes `DATA/<split>/<run_id>.parquet` under a tempo
 renamed when complete (shards.py). The manifest is written last, from the shards on disk
 (manifest.py), so a killed build restarted with the same config skips finished shards and
 ends with the manifest an uninterrupted build writes. A profile with `max_samples` (the
-paper's split sizes) runs in two passes: every run is simulated and its samples counted
-first (`count_rows`), then each shard is drawn and written already cut to its share
-(shards.trim's rule), instead of being written whole and rewritten. `DATA/config.json` pins the config:
+paper's split sizes) runs in two passes (presize.py): every run is simulated and its samples
+counted first, then each shard is drawn and written already cut to its share. `DATA/config.json` pins the config:
 another config into the same folder is refused unless `overwrite` is given, and even then
 only files this tool wrote there are replaced (io.py).
 
@@ -31,22 +30,12 @@ from sapi_sumo.config import ConfigError, Interrupted, Terminated, replace, to_d
 from sapi_sumo.data.config import DatasetConfig
 from sapi_sumo.data.manifest import build_manifest
 from sapi_sumo.data.plan import NETWORKS, Task, plan, prepare_networks, split_networks
-from sapi_sumo.data.policy import policy_selection
-from sapi_sumo.data.samples import RunSamples, raster_chunks, run_samples
+from sapi_sumo.data.presize import files_of, land_tracks, presize, selected_samples, tracks_of
+from sapi_sumo.data.samples import raster_chunks
 from sapi_sumo.data.schema import SPLITS
-from sapi_sumo.data.shards import (
-    read_back_schema,
-    rows_generated,
-    shard_entry,
-    trim,
-    trim_counts,
-    trim_metadata,
-    trim_rows,
-    write_shard,
-)
+from sapi_sumo.data.shards import shard_entry, trim, write_shard
 from sapi_sumo.io import (
     FolderKind,
-    atomic_write,
     atomic_write_bytes,
     atomic_write_json,
     claim_folder,
@@ -92,30 +81,11 @@ def build_shard(task: Task, keep: int | None = None) -> dict:
     if task.shard_path.is_file():
         return shard_entry(task, task.shard_path)
     run_simulation(task.spec)
-    samples = _selected(task, keep)
+    samples = selected_samples(task, keep)
     rows_per_group = task.config.rows_per_group
     chunks = raster_chunks(samples, rows_per_group)
     write_shard(task.shard_path, chunks, rows_per_group, samples.schema)
     return shard_entry(task, task.shard_path)
-
-
-def count_rows(task: Task) -> int:
-    """The rows the run's shard holds before a trim (simulating the run if needed)."""
-    if task.shard_path.is_file():
-        return rows_generated(task.shard_path)
-    run_simulation(task.spec)
-    return _selected(task, None).rows
-
-
-def _selected(task: Task, keep: int | None) -> RunSamples:
-    """The run's samples the policy keeps, cut to `keep` rows (rasters not drawn yet)."""
-    samples = run_samples(task)
-    if task.config.has_policy:
-        samples = samples.take(*policy_selection(samples.table, task.config))
-    if keep is not None and keep != samples.rows:
-        samples = samples.take(trim_rows(keep, samples.rows), trim_metadata(samples.rows))
-        samples = samples.with_schema(read_back_schema(samples.schema))  # as trim rewrites
-    return samples
 
 
 def shard_files(job: tuple[Task, int | None, dict[str, bytes]]) -> dict[str, bytes]:
@@ -127,20 +97,7 @@ def shard_files(job: tuple[Task, int | None, dict[str, bytes]]) -> dict[str, byt
         here = replace(task, root=Path(scratch))
         _put(Path(scratch), given)
         build_shard(here, keep)
-        return _files(here, [here.shard_path, *(here.spec.out_dir / n for n in RUN_FILES)])
-
-
-def count_files(task: Task) -> tuple[int, dict[str, bytes]]:
-    """`count_rows` in a scratch folder; returns the count and the run's tracks files."""
-    with tempfile.TemporaryDirectory(prefix="sapi-task-") as scratch:
-        here = replace(task, root=Path(scratch))
-        rows = count_rows(here)
-        return rows, _files(here, [here.spec.out_dir / name for name in RUN_FILES])
-
-
-def _files(task: Task, paths: list[Path]) -> dict[str, bytes]:
-    # a run without a [signal] programme writes no signal_programme.add.xml
-    return {str(p.relative_to(task.root)): p.read_bytes() for p in paths if p.is_file()}
+        return files_of(here, [here.shard_path, *(here.spec.out_dir / n for n in RUN_FILES)])
 
 
 def _put(root: Path, files: dict[str, bytes]) -> None:
@@ -155,26 +112,6 @@ def land_shard(task: Task, files: dict[str, bytes]) -> dict:
     land_tracks(task, files)
     atomic_write_bytes(task.shard_path, files[str(task.shard_path.relative_to(task.root))])
     return shard_entry(task, task.shard_path)
-
-
-def land_tracks(task: Task, files: dict[str, bytes]) -> None:
-    """Write the run's tracks folder from `files` into DATA atomically (kept if finished)."""
-    tracks = task.spec.out_dir
-    if not (tracks / "run.json").is_file():
-
-        def write_folder(tmp: Path) -> None:
-            tmp.mkdir()
-            for name in RUN_FILES:
-                key = str((tracks / name).relative_to(task.root))
-                if key in files:
-                    (tmp / name).write_bytes(files[key])
-
-        atomic_write(tracks, write_folder)
-
-
-def _tracks_of(task: Task) -> dict[str, bytes]:
-    """The run's tracks files in DATA, to ship with a Ray task."""
-    return _files(task, [task.spec.out_dir / name for name in RUN_FILES])
 
 
 def _finish(
@@ -193,7 +130,7 @@ def _finish(
             yield entry
         return
     # runs counted first have their tracks in DATA already: they travel with the task
-    ray_jobs = [(t, keep.get(t.spec.run_id), _tracks_of(t) if keep else {}) for t in todo]
+    ray_jobs = [(t, keep.get(t.spec.run_id), tracks_of(t) if keep else {}) for t in todo]
     for index, files in run_tasks(
         shard_files, ray_jobs, workers, backend=backend, ray_address=ray_address
     ):
@@ -202,49 +139,6 @@ def _finish(
 
 def _build_job(job: tuple[Task, int | None]) -> dict:
     return build_shard(*job)
-
-
-def _count(
-    todo: list[Task], workers: int | None, backend: str, ray_address: str | None
-) -> Iterator[tuple[Task, int]]:
-    """Each task's rows before a trim, as the counts finish (tracks land in DATA)."""
-    if backend == "local":
-        for index, rows in run_tasks(count_rows, todo, check_workers(workers)):
-            yield todo[index], rows
-        return
-    for index, (rows, files) in run_tasks(
-        count_files, todo, workers, backend=backend, ray_address=ray_address
-    ):
-        land_tracks(todo[index], files)
-        yield todo[index], rows
-
-
-def _presize(
-    config: DatasetConfig,
-    tasks: list[Task],
-    todo: list[Task],
-    workers: int | None,
-    backend: str,
-    ray_address: str | None,
-) -> dict[str, int]:
-    """Run id -> rows its shard keeps, for the splits `max_samples` cuts (shards.trim's
-    rule on every run's count): every run to do is simulated and counted first."""
-    generated = {t.spec.run_id: rows_generated(t.shard_path) for t in tasks if t not in todo}
-    bar = progress(total=len(todo), desc="simulate and count", unit="run")
-    try:
-        for task, rows in _count(todo, workers, backend, ray_address):
-            generated[task.spec.run_id] = rows
-            bar.update(1)
-    finally:
-        bar.close()
-    keep: dict[str, int] = {}
-    for split in SPLITS:
-        limit = config.max_samples.get(split)
-        ids = sorted(t.spec.run_id for t in tasks if t.split == split)
-        counts = [generated[i] for i in ids]
-        if limit and sum(counts) > limit:
-            keep.update(zip(ids, trim_counts(counts, limit), strict=True))
-    return keep
 
 
 def build_dataset(
@@ -287,7 +181,7 @@ def build_dataset(
         try:
             keep = None
             if config.max_samples and todo:
-                keep = _presize(config, tasks, todo, workers, backend, ray_address)
+                keep = presize(config, tasks, todo, workers, backend, ray_address)
             bar = progress(total=len(tasks), initial=len(done), desc="dataset", unit="run")
             for entry in _finish(todo, workers, backend, ray_address, keep):
                 entries.append(entry)
@@ -356,13 +250,4 @@ def _pin_config(claim, resolved: dict, overwrite: bool) -> dict:
     return wanted
 
 
-__all__ = [
-    "DATASET_FOLDER",
-    "build_dataset",
-    "build_shard",
-    "count_files",
-    "count_rows",
-    "land_shard",
-    "land_tracks",
-    "shard_files",
-]
+__all__ = ["DATASET_FOLDER", "build_dataset", "build_shard", "land_shard", "shard_files"]

@@ -113,7 +113,12 @@ def bench_train(work: Path) -> dict[str, str]:
         f"{hours['resnet34']:.1f} / {hours['resnet34 (channels-last, bf16)']:.1f}"
     )
     out["Table I other learned rows together, full budget (h; the ResNet34 goal)"] = f"{others:.1f}"
-    ratio = measure_loader_ratio(info.root, "sapi", batches=20, device="cpu")
+    previous = torch.get_num_threads()
+    torch.set_num_threads(chosen.threads)  # as a run would
+    try:
+        ratio = measure_loader_ratio(info.root, "sapi", batches=20, device="cpu")
+    finally:
+        torch.set_num_threads(previous)
     out[f"loader ratio, SAPI (memory / real loader, goal >= {LOADER_GOAL})"] = (
         f"{ratio['ratio']:.2f}"
     )

@@ -9,6 +9,13 @@ bring to its full budget; docs/speed.md):
 
 Checkpoints are unchanged: the same keys and float32 values (a channels-last tensor loads
 into a plain one and back).
+
+A caution, measured here: in torch 2.13's CPU build a bfloat16 stride-2 3x3 convolution on
+a tiny input (4 x 2 pixels, 128 -> 256 channels) read uninitialised memory and returned NaN
+(every time with channels-last, 1 in 30 without, once freed memory held NaN bits). At the
+profiles' 96 x 48 rasters ResNet34's smallest input is 6 x 3 and 24 poisoned training steps
+(batches of 1 to 64) stayed finite (tests/test_speed.py keeps checking); with much smaller
+rasters keep `cpu_bf16` off.
 """
 
 from __future__ import annotations
