@@ -37,6 +37,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from multiprocessing.connection import Connection, wait
 from types import ModuleType
 from typing import Any
@@ -300,6 +301,26 @@ def _run_on_ray(
             shutil.rmtree(scratch, ignore_errors=True)
 
 
+@contextmanager
+def ray_session(workers: int | None, address: str | None = None) -> Iterator[None]:
+    """One Ray instance (or cluster connection) for several `run_tasks(..., backend="ray")`
+    calls: each call inside finds Ray initialised and leaves it running, so a build of two
+    passes (data/presize.py) pays Ray's start once; this shuts down what it started."""
+    ray = _import_ray()
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    started, scratch = _start_ray(ray, address, workers)
+    try:
+        yield
+    finally:
+        if started:
+            ray.shutdown()
+        if threading.current_thread() is threading.main_thread():
+            for signum, handler in handlers.items():  # as they were before ray.init
+                signal.signal(signum, handler)
+        if scratch:
+            shutil.rmtree(scratch, ignore_errors=True)
+
+
 def _start_ray(ray: ModuleType, address: str | None, workers: int | None) -> tuple[bool, str]:
     """Join the cluster at `address` (or RAY_ADDRESS), else start a local instance with
     `workers` CPUs (default all cores) whose session files live in a short-lived folder.
@@ -357,5 +378,6 @@ __all__ = [
     "check_workers",
     "default_workers",
     "exit_with_parent",
+    "ray_session",
     "run_tasks",
 ]

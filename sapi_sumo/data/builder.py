@@ -24,6 +24,7 @@ import logging
 import tempfile
 import time
 from collections.abc import Iterator
+from contextlib import nullcontext
 from pathlib import Path
 
 from sapi_sumo.config import ConfigError, Interrupted, Terminated, replace, to_dict
@@ -41,7 +42,7 @@ from sapi_sumo.io import (
     claim_folder,
     read_json,
 )
-from sapi_sumo.parallel import check_backend, check_workers, run_tasks
+from sapi_sumo.parallel import check_backend, check_workers, ray_session, run_tasks
 from sapi_sumo.progress import progress
 from sapi_sumo.sumo.binaries import sumo_version
 from sapi_sumo.sumo.build import resolve_network
@@ -178,15 +179,18 @@ def build_dataset(
         todo = sorted((t for t in tasks if not t.shard_path.is_file()), key=_expected_cost)
         entries = [shard_entry(t, t.shard_path) for t in done]
         bar = None
+        # one Ray instance for both passes of a trimmed build (its start costs seconds)
+        session = ray_session(workers, ray_address) if backend == "ray" and todo else nullcontext()
         try:
-            keep = None
-            if config.max_samples and todo:
-                keep = presize(config, tasks, todo, workers, backend, ray_address)
-            bar = progress(total=len(tasks), initial=len(done), desc="dataset", unit="run")
-            for entry in _finish(todo, workers, backend, ray_address, keep):
-                entries.append(entry)
-                bar.update(1)
-                bar.set_postfix_str(f"{entry['run_id']}: {entry['rows']} samples")
+            with session:
+                keep = None
+                if config.max_samples and todo:
+                    keep = presize(config, tasks, todo, workers, backend, ray_address)
+                bar = progress(total=len(tasks), initial=len(done), desc="dataset", unit="run")
+                for entry in _finish(todo, workers, backend, ray_address, keep):
+                    entries.append(entry)
+                    bar.update(1)
+                    bar.set_postfix_str(f"{entry['run_id']}: {entry['rows']} samples")
         except KeyboardInterrupt as exc:
             claim.remove_temp_files()  # the workers are gone; their half-written files too
             stop = Terminated if isinstance(exc, Terminated) else Interrupted
