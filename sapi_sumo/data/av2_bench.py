@@ -69,4 +69,9 @@ def import_rate(work: Path, min_scenarios: int = 1000) -> dict[str, str]:
     }
 
 
-__all__ = ["import_rate", "round_trip_scenarios"]
+def bench_import(work: Path) -> dict[str, str]:
+    """`bench --only import`: import-av2 on >= 1,000 round-trip scenarios and the Miami log."""
+    return import_rate(work)
+
+
+__all__ = ["bench_import", "import_rate", "round_trip_scenarios"]

@@ -52,4 +52,9 @@ def behaviour_cost(work: Path, preset: str) -> dict[str, str]:
     }
 
 
-__all__ = ["BASELINE", "behaviour_cost"]
+def bench_behaviour(work: Path) -> dict[str, str]:
+    """`bench --only behaviour`: the `calibrated` preset against `sumo_default`."""
+    return behaviour_cost(work, "calibrated")
+
+
+__all__ = ["BASELINE", "behaviour_cost", "bench_behaviour"]

@@ -5,7 +5,9 @@ simulation per process). A task simulates (or reuses) `DATA/tracks/<run_id>/`, c
 rasterises (samples.py) and writes `DATA/<split>/<run_id>.parquet` under a temporary name
 renamed when complete, after its sha256 sidecar (shards.py, integrity.py). The manifest is
 written last (manifest.py), so a killed build restarted with the same config skips finished
-shards and ends with the manifest an uninterrupted build writes.
+shards and ends with the manifest an uninterrupted build writes. A profile with `max_samples`
+(the paper's split sizes) runs in two passes (presize.py): every run is simulated and its
+samples counted first, then each shard is drawn and written already cut to its share.
 
 Rebuild rule: a finished shard is kept only when its bytes still have the sha256 recorded
 for it (its sidecar, else the manifest); one that differs, or has no record at all (a shard
@@ -28,13 +30,12 @@ from __future__ import annotations
 import json
 import logging
 import shutil
-import tempfile
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from contextlib import nullcontext
 from pathlib import Path
 
-from sapi_sumo.config import ConfigError, Interrupted, Terminated, replace, to_dict
+from sapi_sumo.config import ConfigError, Interrupted, Terminated, to_dict
 from sapi_sumo.data.config import DatasetConfig
 from sapi_sumo.data.integrity import (
     SIDECAR_SUFFIX,
@@ -52,23 +53,22 @@ from sapi_sumo.data.plan import (
     prepare_networks,
     split_networks,
 )
-from sapi_sumo.data.policy import apply_policy
-from sapi_sumo.data.samples import samples_table
+from sapi_sumo.data.presize import files_of, land_tracks, presize, selected_samples, tracks_of
+from sapi_sumo.data.samples import raster_chunks
 from sapi_sumo.data.schema import SPLITS
 from sapi_sumo.data.shards import land_shard_bytes, shard_entry, trim, write_shard
+from sapi_sumo.data.shipping import ShippedTask, scratch_task, ship
 from sapi_sumo.horizon import STEP_S, WINDOW_STEPS
 from sapi_sumo.io import (
     FolderKind,
-    atomic_write,
     atomic_write_json,
     claim_folder,
     read_json,
 )
-from sapi_sumo.parallel import check_backend, check_workers, run_tasks
+from sapi_sumo.parallel import check_backend, check_workers, ray_session, run_tasks
 from sapi_sumo.progress import progress
 from sapi_sumo.sumo.behaviour import DEFAULT_PRESET
 from sapi_sumo.sumo.binaries import sumo_version
-from sapi_sumo.sumo.build import names_a_file, network_copies
 from sapi_sumo.sumo.family_net import MEMBER_FILES
 from sapi_sumo.sumo.runner import RUN_FILES, check_scenario, run_simulation
 
@@ -99,54 +99,29 @@ def _dataset_members() -> tuple[str, ...]:
 DATASET_FOLDER = FolderKind("dataset", _dataset_members(), _is_legacy_dataset)
 
 
-def build_shard(task: Task) -> dict:
-    """Simulate (or reuse) one run and write its shard; returns the shard's manifest entry."""
+def build_shard(task: Task, keep: int | None = None) -> dict:
+    """Simulate (or reuse) one run and write its shard; returns the shard's manifest entry.
+
+    keep: how many of the rows the run generates the shard keeps (a trim decided before
+    drawing: evenly spaced rows, as shards.trim keeps); None = all."""
     run_simulation(task.spec)
-    table = samples_table(task)
-    if task.config.has_policy:
-        table = apply_policy(table, task.config)
-    digest = write_shard(task.shard_path, table, task.config.rows_per_group)
+    samples = selected_samples(task, keep)
+    rows_per_group = task.config.rows_per_group
+    chunks = raster_chunks(samples, rows_per_group)
+    digest = write_shard(task.shard_path, chunks, rows_per_group, samples.schema)
     return shard_entry(task, task.shard_path, digest)
 
 
-@dataclass(frozen=True)
-class ShippedTask:
-    """A task with the bytes of the network files it reads ({path as planned: bytes}), for
-    a machine that does not share this one's file system."""
-
-    task: Task
-    networks: dict[str, bytes] = field(default_factory=dict)
-
-
-def ship(task: Task) -> ShippedTask:
-    """The task with its network file, when that is a file (not a shipped network's name,
-    which every machine builds from the package)."""
-    network = task.scenario.network
-    if not names_a_file(network):
-        return ShippedTask(task)
-    return ShippedTask(task, {network: Path(network).read_bytes()})
-
-
 def shard_files(job: ShippedTask) -> dict[str, bytes]:
-    """`build_shard` in a scratch folder of the machine it runs on; returns what it wrote
-    there, {path relative to DATA: bytes}: the shard, its sha256 sidecar and the run's
-    tracks files. The task's network files are written into the scratch folder first and
-    read from there (the run records the paths as planned, so the bytes are the local
-    backend's)."""
-    with tempfile.TemporaryDirectory(prefix="sapi-task-") as scratch:
-        copies = {}
-        for index, (network, data) in enumerate(sorted(job.networks.items())):
-            copy = Path(scratch) / "shipped-networks" / str(index) / Path(network).name
-            copy.parent.mkdir(parents=True)
-            copy.write_bytes(data)
-            copies[network] = copy
-        here = replace(job.task, root=Path(scratch))
-        with network_copies(copies):
-            build_shard(here)
+    """`build_shard` in a scratch folder of the machine it runs on (shipping.py); returns
+    what it wrote there, {path relative to DATA: bytes}: the shard, its sha256 sidecar and
+    the run's tracks files."""
+    with scratch_task(job) as here:
+        build_shard(here, job.keep)
         shard = here.shard_path
-        paths = [shard, sidecar_path(shard), *(here.spec.out_dir / name for name in RUN_FILES)]
-        # a run without a [signal] programme writes no signal_programme.add.xml
-        return {str(p.relative_to(scratch)): p.read_bytes() for p in paths if p.is_file()}
+        return files_of(
+            here, [shard, sidecar_path(shard), *(here.spec.out_dir / n for n in RUN_FILES)]
+        )
 
 
 def land_shard(task: Task, files: dict[str, bytes]) -> dict:
@@ -154,17 +129,7 @@ def land_shard(task: Task, files: dict[str, bytes]) -> dict:
     first (kept if a finished one is there), then the shard's sidecar and the shard;
     returns its manifest entry. The shard's sha256 is computed here from the bytes received
     and must equal the one the worker computed from the bytes it produced."""
-    tracks = task.spec.out_dir
-    if not (tracks / "run.json").is_file():
-
-        def write_folder(tmp: Path) -> None:
-            tmp.mkdir()
-            for name in RUN_FILES:
-                key = str((tracks / name).relative_to(task.root))
-                if key in files:
-                    (tmp / name).write_bytes(files[key])
-
-        atomic_write(tracks, write_folder)
+    land_tracks(task, files)
     key = str(task.shard_path.relative_to(task.root))
     data = files[key]
     sent = files.get(key + SIDECAR_SUFFIX, b"").decode(errors="replace").split()
@@ -179,18 +144,30 @@ def land_shard(task: Task, files: dict[str, bytes]) -> dict:
 
 
 def _finish(
-    todo: list[Task], workers: int | None, backend: str, ray_address: str | None
+    todo: list[Task],
+    workers: int | None,
+    backend: str,
+    ray_address: str | None,
+    keep: dict[str, int] | None = None,
 ) -> Iterator[dict]:
-    """The manifest entry of every task as it finishes, on the chosen backend."""
+    """The manifest entry of every task as it finishes, on the chosen backend; `keep`: run
+    id -> rows its shard keeps (a trim decided before drawing)."""
+    keep = keep or {}
     if backend == "local":
-        for _index, entry in run_tasks(build_shard, todo, check_workers(workers)):
+        jobs = [(t, keep.get(t.spec.run_id)) for t in todo]
+        for _index, entry in run_tasks(_build_job, jobs, check_workers(workers)):
             yield entry
         return
-    shipped = [ship(t) for t in todo]
+    # runs counted first have their tracks in DATA already: they travel with the task
+    shipped = [ship(t, keep.get(t.spec.run_id), tracks_of(t) if keep else {}) for t in todo]
     for index, files in run_tasks(
         shard_files, shipped, workers, backend=backend, ray_address=ray_address
     ):
         yield land_shard(todo[index], files)
+
+
+def _build_job(job: tuple[Task, int | None]) -> dict:
+    return build_shard(*job)
 
 
 def build_dataset(
@@ -232,13 +209,20 @@ def build_dataset(
         entries = _finished_entries(root, tasks)
         done_paths = {e["path"] for e in entries}
         done = [t for t in tasks if str(t.shard_path.relative_to(root)) in done_paths]
-        todo = [t for t in tasks if t not in done]
-        bar = progress(total=len(tasks), initial=len(done), desc="dataset", unit="run")
+        todo = sorted((t for t in tasks if t not in done), key=_expected_cost)
+        bar = None
+        # one Ray instance for both passes of a trimmed build (its start costs seconds)
+        session = ray_session(workers, ray_address) if backend == "ray" and todo else nullcontext()
         try:
-            for entry in _finish(todo, workers, backend, ray_address):
-                entries.append(entry)
-                bar.update(1)
-                bar.set_postfix_str(f"{entry['run_id']}: {entry['rows']} samples")
+            with session:
+                keep = None
+                if config.max_samples and todo:
+                    keep = presize(config, tasks, todo, workers, backend, ray_address)
+                bar = progress(total=len(tasks), initial=len(done), desc="dataset", unit="run")
+                for entry in _finish(todo, workers, backend, ray_address, keep):
+                    entries.append(entry)
+                    bar.update(1)
+                    bar.set_postfix_str(f"{entry['run_id']}: {entry['rows']} samples")
         except KeyboardInterrupt as exc:
             claim.remove_temp_files()  # the workers are gone; their half-written files too
             stop = Terminated if isinstance(exc, Terminated) else Interrupted
@@ -248,7 +232,8 @@ def build_dataset(
                 "run the same command again to finish"
             ) from exc
         finally:
-            bar.close()
+            if bar is not None:
+                bar.close()
         if not any(e["rows"] for e in entries):
             raise ConfigError(
                 f"{root}: the {len(tasks)} runs gave no sample: no vehicle was recorded for "
@@ -323,6 +308,15 @@ def _finished_entries(root: Path, tasks: list[Task]) -> list[dict]:
 def _presets(tasks: list[Task]) -> dict:
     """{"behaviour": preset name -> its settings} of the runs (plan.behaviours)."""
     return {"behaviour": behaviours(tasks)["presets"]}
+
+
+def _expected_cost(task: Task) -> float:
+    """Sort key putting the busiest runs first (the vehicles they insert per hour), so the
+    workers' last tasks are short ones: the order shards are written in is free (every shard
+    is its own file; the manifest sorts them)."""
+    s = task.scenario
+    demand = sum(a.vehicles_per_hour for a in s.approaches) or s.source_vehicles_per_hour
+    return -s.density_factor(task.density)[1] * demand
 
 
 def _pin_config(claim, resolved: dict, overwrite: bool) -> dict:

@@ -1,9 +1,9 @@
 """Shards: one Parquet file of samples per simulation run, `DATA/<split>/<run_id>.parquet`.
 
-Writing: zstd, fixed row groups, dictionary-encoded label columns, encoded in memory and
-hashed there (the sha256 is of the bytes just produced, recorded in a sidecar before the
-shard is renamed into place, integrity.py), then written under a temporary name renamed when
-complete (io.py). Reading: a shard is checked against the manifest (sha256 once per process,
+Writing: zstd, fixed row groups, dictionary-encoded label columns, streamed row group by
+row group under a temporary name and hashed as written (the sha256 is of the bytes just
+produced, recorded in a sidecar before the shard is renamed into place, integrity.py), then
+renamed when complete (io.py). Reading: a shard is checked against the manifest (sha256 once per process,
 schema metadata, raster shape, row count) and decoded row group by row group into whole
 arrays (np.frombuffer on the raster column's data buffer), never sample by sample. A shard
 that does not decode is one line naming it (`corrupt or truncated shard`).
@@ -11,9 +11,12 @@ that does not decode is one line naming it (`corrupt or truncated shard`).
 
 from __future__ import annotations
 
+import hashlib
+import io
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 import pyarrow as pa
@@ -27,7 +30,7 @@ from sapi_sumo.data.plan import Task
 from sapi_sumo.data.policy import shard_policy
 from sapi_sumo.data.schema import SPLITS, schema_metadata
 from sapi_sumo.horizon import FUTURE_STEPS, HISTORY_STEPS
-from sapi_sumo.io import atomic_write_bytes
+from sapi_sumo.io import atomic_write, atomic_write_bytes
 
 DICTIONARY_COLUMNS = (
     "split",
@@ -42,17 +45,62 @@ DICTIONARY_COLUMNS = (
 )
 
 
-def encode_shard(table: pa.Table, rows_per_group: int) -> bytes:
-    """The Parquet bytes of a shard (the same bytes a write to a file gives)."""
-    sink = pa.BufferOutputStream()
-    pq.write_table(
-        table,
-        sink,
-        compression="zstd",
-        row_group_size=rows_per_group,
-        use_dictionary=list(DICTIONARY_COLUMNS),
-    )
-    return sink.getvalue().to_pybytes()
+class _HashingSink(io.RawIOBase):
+    """A write-only file that hashes every byte on its way to `raw` (Parquet writes in order)."""
+
+    def __init__(self, raw: BinaryIO) -> None:
+        self.raw, self.sha256, self.position = raw, hashlib.sha256(), 0
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, data) -> int:
+        view = memoryview(data).cast("B")
+        self.sha256.update(view)
+        self.raw.write(view)
+        self.position += len(view)
+        return len(view)
+
+    def tell(self) -> int:
+        return self.position
+
+
+def write_shard(
+    path: Path,
+    tables: pa.Table | Iterable[pa.Table],
+    rows_per_group: int,
+    schema: pa.Schema | None = None,
+) -> str:
+    """Write one shard atomically; returns the sha256 of the bytes written.
+
+    `tables`: a table, or tables of one `schema` written one after the other
+    (samples.raster_chunks: a run's rows group by group), each cut into row groups of
+    `rows_per_group`; the bytes are those of all the rows written as one table. The digest
+    is taken of the bytes as they are written and recorded in the sidecar before the shard is
+    renamed into place (integrity.py)."""
+    if isinstance(tables, pa.Table):
+        schema, tables = tables.schema, [tables]
+    if schema is None:
+        raise ValueError("write_shard: tables given one by one need their schema")
+    digest = ""
+
+    def write(tmp: Path) -> None:
+        nonlocal digest
+        options = {"compression": "zstd", "use_dictionary": list(DICTIONARY_COLUMNS)}
+        with open(tmp, "wb") as raw:
+            sink = _HashingSink(raw)
+            with pq.ParquetWriter(sink, schema, **options) as writer:
+                empty = True
+                for table in tables:
+                    writer.write_table(table, row_group_size=rows_per_group)
+                    empty = False
+                if empty:  # as pq.write_table writes a table without rows
+                    writer.write_table(schema.empty_table(), row_group_size=rows_per_group)
+        digest = sink.sha256.hexdigest()
+        write_sidecar(path, digest)
+
+    atomic_write(path, write)
+    return digest
 
 
 def land_shard_bytes(path: Path, data: bytes) -> str:
@@ -62,11 +110,6 @@ def land_shard_bytes(path: Path, data: bytes) -> str:
     write_sidecar(path, digest)
     atomic_write_bytes(path, data)
     return digest
-
-
-def write_shard(path: Path, table: pa.Table, rows_per_group: int) -> str:
-    """Write `table` as the shard at `path`; returns the sha256 of the bytes written."""
-    return land_shard_bytes(path, encode_shard(table, rows_per_group))
 
 
 def shard_entry(task: Task, path: Path, sha256: str) -> dict:
@@ -101,27 +144,54 @@ def shard_entry(task: Task, path: Path, sha256: str) -> dict:
     }
 
 
+def trim_counts(generated: Sequence[int], limit: int) -> list[int]:
+    """Rows each shard keeps of a split cut to `limit`: shares proportional to the rows
+    generated (shards in run id order), the remainder to the largest fractions."""
+    total = sum(generated)
+    keep = [g * limit // total for g in generated]
+    for i in sorted(range(len(generated)), key=lambda i: -(generated[i] * limit % total))[
+        : limit - sum(keep)
+    ]:
+        keep[i] += 1
+    return keep
+
+
+def trim_rows(n_keep: int, generated: int) -> np.ndarray:
+    """The rows (ascending) a shard of `generated` rows keeps: `n_keep` evenly spaced."""
+    return np.unique(np.floor(np.arange(n_keep) * generated / max(n_keep, 1)).astype(np.int64))
+
+
+def read_back_schema(schema: pa.Schema) -> pa.Schema:
+    """`schema` as a table read back from a shard has it (list items become "element"):
+    a trim rewrote what it read, so a shard written already trimmed takes this one."""
+    sink = pa.BufferOutputStream()
+    pq.write_table(schema.empty_table(), sink)
+    return pq.read_schema(pa.BufferReader(sink.getvalue()))
+
+
+def trim_metadata(generated: int) -> dict[bytes, bytes]:
+    """The schema metadata a trimmed shard carries: the rows it was generated with."""
+    return {b"rows_generated": str(generated).encode()}
+
+
 def trim(entries: list[dict], config: DatasetConfig, root: Path, tasks: list[Task]) -> list[dict]:
     """Cut splits down to `max_samples` (deterministic: evenly spaced rows of every shard).
 
     Each shard keeps a share proportional to the rows it was generated with (recorded in its
     metadata as `rows_generated`), so re-running a trim, or a killed one, gives the same result.
+    A build that knew the split sizes before drawing (builder.py) wrote its shards trimmed
+    already; this rewrites only shards that hold another count.
     """
     by_task = {str(t.shard_path.relative_to(root)): t for t in tasks}
     out = []
     for split in SPLITS:
         group = sorted((e for e in entries if e["split"] == split), key=lambda e: e["run_id"])
         limit = config.max_samples.get(split)
-        generated = [_rows_generated(root / e["path"]) for e in group]
-        total = sum(generated)
-        if not limit or total <= limit:
+        generated = [rows_generated(root / e["path"]) for e in group]
+        if not limit or sum(generated) <= limit:
             out += group
             continue
-        keep = [g * limit // total for g in generated]
-        for i in sorted(range(len(group)), key=lambda i: -(generated[i] * limit % total))[
-            : limit - sum(keep)
-        ]:
-            keep[i] += 1
+        keep = trim_counts(generated, limit)
         for entry, gen, n_keep in zip(group, generated, keep, strict=True):
             path = root / entry["path"]
             if entry["rows"] != n_keep:
@@ -130,14 +200,10 @@ def trim(entries: list[dict], config: DatasetConfig, root: Path, tasks: list[Tas
                     raise ConfigError(
                         f"{path}: trimmed shard does not match its metadata; rebuild it"
                     )
-                rows = np.unique(
-                    np.floor(np.arange(n_keep) * gen / max(n_keep, 1)).astype(np.int64)
-                )
-                meta = dict(table.schema.metadata or {})
-                meta[b"rows_generated"] = str(gen).encode()
+                meta = {**(table.schema.metadata or {}), **trim_metadata(gen)}
                 digest = write_shard(
                     path,
-                    table.take(pa.array(rows)).replace_schema_metadata(meta),
+                    table.take(pa.array(trim_rows(n_keep, gen))).replace_schema_metadata(meta),
                     config.rows_per_group,
                 )
                 entry = shard_entry(by_task[entry["path"]], path, digest)
@@ -145,7 +211,8 @@ def trim(entries: list[dict], config: DatasetConfig, root: Path, tasks: list[Tas
     return out
 
 
-def _rows_generated(path: Path) -> int:
+def rows_generated(path: Path) -> int:
+    """The rows a shard was generated with (before a trim)."""
     meta = pq.read_schema(path).metadata or {}
     return int(meta.get(b"rows_generated", pq.read_metadata(path).num_rows))
 
@@ -304,15 +371,19 @@ def read_sample_raster(dataset: DatasetInfo, split: str, index: int) -> np.ndarr
 __all__ = [
     "ARRAY_COLUMNS",
     "DICTIONARY_COLUMNS",
-    "encode_shard",
     "land_shard_bytes",
     "open_shard",
     "read_group",
     "read_sample",
+    "read_back_schema",
     "read_sample_raster",
     "read_split_arrays",
     "read_split_table",
+    "rows_generated",
     "shard_entry",
     "trim",
+    "trim_counts",
+    "trim_metadata",
+    "trim_rows",
     "write_shard",
 ]

@@ -30,10 +30,13 @@ from torch import nn
 
 from sapi_sumo.data.manifest import DatasetInfo
 from sapi_sumo.io import claim_folder
+from sapi_sumo.learn.allocator import keep_freed_memory
 from sapi_sumo.learn.checkpoint import capture_rng, load_checkpoint, restore_rng, save_checkpoint
+from sapi_sumo.learn.cpu_speed import autocast_for, use_channels_last
 from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
 from sapi_sumo.learn.distributed import ONE_PROCESS, Ranks
 from sapi_sumo.learn.loss import model_loss
+from sapi_sumo.learn.optim import make_optimizer
 from sapi_sumo.learn.run_folder import (
     RUN_FOLDER,
     log_metrics_row,
@@ -44,6 +47,7 @@ from sapi_sumo.learn.run_folder import (
     write_curves,
     write_metrics,
 )
+from sapi_sumo.learn.threads import use_threads
 from sapi_sumo.learn.train_config import TrainConfig, lr_at
 from sapi_sumo.learn.train_data import (
     check_splits,
@@ -110,8 +114,8 @@ def train(
     ranks.check_batch(config.batch_size)
     device = ranks.device(resolve_device(config.device))
     threads = torch.get_num_threads()
-    if config.num_threads:
-        torch.set_num_threads(config.num_threads)
+    use_threads(config.num_threads)  # chosen from the usable cores unless set (threads.py)
+    keep_freed_memory()  # big batch tensors reuse freed memory (allocator.py)
     try:
         seed_everything(config.seed)
         model = create_model(
@@ -157,13 +161,11 @@ def _fit(
     ranks: Ranks,
 ) -> dict[str, Any]:
     """The training loop: epochs of optimiser steps, validation, checkpoints, early stop."""
-    model.to(device)
+    use_channels_last(model.to(device), config)  # if the config asks (cpu_speed.py)
     net = ranks.wrap(model, device)  # what trains: DDP around `model` under torchrun
     loader, stream, batches = train_loader(datasets, config, device, ranks)
     total_steps = config.epochs * batches
-    optimizer = torch.optim.AdamW(
-        model.parameters(), lr=config.lr, weight_decay=config.weight_decay
-    )
+    optimizer = make_optimizer(model.parameters(), config)
     scaler = torch.amp.GradScaler(device.type, enabled=config.amp and device.type == "cuda")
 
     def validate() -> dict[str, float]:  # on rank 0; every rank gets the numbers
@@ -254,7 +256,7 @@ def train_epoch(
         for group in optimizer.param_groups:
             group["lr"] = lr
         raster, history, future = to_device(batch, device)
-        with torch.autocast(device.type, dtype=torch.float16, enabled=scaler.is_enabled()):
+        with autocast_for(device, scaler, config):  # AMP on CUDA, bf16 on CPU if asked
             pred = model(raster, history)  # (B, 15, 2) metres, or K modes + logits
         loss = model_loss(pred, future, config.huber_delta_m)  # the loss the output needs
         optimizer.zero_grad(set_to_none=True)
@@ -371,6 +373,7 @@ def _summary(run_dir: Path, model: str, state: Progress, skipped: bool = False) 
         "skipped": skipped,
         # global samples (batches x train.batch_size) per second of training steps, this call
         "train_samples_per_s": state.samples / state.train_s if state.train_s else math.nan,
+        "torch_threads": torch.get_num_threads(),  # this run's (threads.py), per process
     }
 
 

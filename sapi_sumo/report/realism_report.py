@@ -272,9 +272,17 @@ def realism_timing(data: Path, work: Path, reference: Source | None = None) -> d
     }
 
 
+def bench_realism(work: Path) -> dict[str, str]:
+    """`bench --only realism`: the default dataset's report against the Miami log."""
+    from sapi_sumo.data.bench_data import default_dataset
+
+    return realism_timing(default_dataset(work), work)
+
+
 __all__ = [
     "MIAMI_LOG",
     "REALISM_FOLDER",
+    "bench_realism",
     "compare_sources",
     "histogram_figure",
     "miami_reference",
