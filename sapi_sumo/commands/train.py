@@ -114,6 +114,13 @@ def report(summary: dict) -> None:
         f"run: {summary['run_dir']}  ({state}; best val 6 s ADE "
         f"{summary.get('best_val_ade_6s'):.3f} m at epoch {summary.get('best_epoch')}{speed})"
     )
+    use = summary.get("input_use")
+    if use:
+        from sapi_sumo.learn.input_use import input_use_line
+
+        print(f"  {input_use_line(use)}")
+        for line in use["warnings"]:
+            print(f"  WARNING: {line}")
 
 
 def run(args: argparse.Namespace) -> int:

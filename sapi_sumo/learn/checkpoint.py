@@ -9,7 +9,7 @@ numbers, strings, None), so loading one runs no pickled code. Layout:
      "extra": dict}
 
 `config["model"]` is the model's `config` (name + constructor arguments), so
-`model_from_checkpoint` can rebuild the architecture with `create_model(**config["model"])`.
+`model_from_checkpoint` can rebuild the architecture with `rebuild_model(config["model"])`.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from torch import nn
 
 from sapi_sumo.config import ConfigError
 from sapi_sumo.models.base import TrajectoryModel
-from sapi_sumo.models.registry import create_model
+from sapi_sumo.models.registry import rebuild_model
 
 CHECKPOINT_FORMAT = 1
 
@@ -197,7 +197,7 @@ def model_from_checkpoint(
         expected_raster_shape=expected_raster_shape,
         map_location=map_location,
     )
-    model = create_model(**state["config"]["model"])
+    model = rebuild_model(state["config"]["model"])
     try:
         model.load_state_dict(state["model"], strict=True)
     except RuntimeError as exc:

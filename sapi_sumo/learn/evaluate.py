@@ -23,6 +23,7 @@ from sapi_sumo.data.policy import still_mask
 from sapi_sumo.data.shards import read_split_table
 from sapi_sumo.horizon import STEP_S
 from sapi_sumo.learn.device import resolve_device, to_device
+from sapi_sumo.learn.input_use import run_input_use
 from sapi_sumo.learn.loss import model_loss
 from sapi_sumo.learn.metrics import (
     METRIC_KEYS,
@@ -140,8 +141,8 @@ def evaluate_runs(
 ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
     """Every run folder's best checkpoint on `split`: (results, predictions by label).
 
-    results: dataset, split, device, the models' entries (`model_results`) sorted in the
-    paper's order, metric keys, step. predictions: `predict_split` output per run label.
+    results: dataset, split, device, the models' entries (`model_results` and the input-use
+    check on this split, `input_use`) sorted in the paper's order, metric keys, step. predictions: `predict_split` output per run label.
     """
     if not run_dirs:
         raise ConfigError("no run folders to evaluate")
@@ -161,6 +162,8 @@ def evaluate_runs(
         if subsets is None:
             subsets = sample_subsets(dataset, split, preds)
         entries.append(model_results(preds, label, subsets))
+        # what zeroing each input does on this split, dead units (learn/input_use.py)
+        entries[-1]["input_use"] = run_input_use(path, dataset, split, dev)
         log.info(
             "%s (%s): 6 s ADE %.3f m, %.0f samples/s",
             label,

@@ -5,6 +5,7 @@
     RUN/curves.png           losses and validation ADE per epoch
     RUN/checkpoint_last.pt   everything needed to resume (model, optimiser, step, RNG, ...)
     RUN/checkpoint_best.pt   the weights of the epoch with the lowest validation 6 s ADE
+    RUN/input_use.json       what zeroing each input does, dead units (learn/input_use.py)
 
 `prepare_run_folder` decides whether a call starts afresh, resumes, or finds the same run
 already finished; it replaces only files of a run folder and only when asked (io.py).
@@ -41,6 +42,7 @@ RUN_FILES = (
     "checkpoint_last.pt",
     "checkpoint_best.pt",
     "model.onnx",  # `sapi-sumo export`
+    "input_use.json",  # learn/input_use.py, at the end of training
 )
 METRICS_COLUMNS = (
     "epoch",

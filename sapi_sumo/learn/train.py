@@ -37,6 +37,7 @@ from sapi_sumo.learn.checkpoint import capture_rng, load_checkpoint, restore_rng
 from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
 from sapi_sumo.learn.distributed import ONE_PROCESS, Ranks
 from sapi_sumo.learn.evaluate import evaluate_batches
+from sapi_sumo.learn.input_use import check_finished_run
 from sapi_sumo.learn.loss import model_loss
 from sapi_sumo.learn.run_folder import (
     RUN_FOLDER,
@@ -95,7 +96,8 @@ def train(
     Returns:
         Summary: run_dir, model, epochs_done, step, best_epoch, best_val_ade_6s, finished,
         skipped (the same finished run was already there), train_samples_per_s (this call's
-        training steps; NaN when it trained none). The same on every rank under torchrun.
+        training steps; NaN when it trained none), input_use (a finished run's check on the
+        validation split, learn/input_use.py). The same on every rank under torchrun.
     """
     run_dir = Path(run_dir)
     dataset = open_dataset(data_dir)
@@ -125,15 +127,18 @@ def train(
             mode = ranks.from_main(open_run)
             if mode == "finished":
                 log.info("%s: already trained with this config; kept", run_dir)
-                return ranks.from_main(lambda: _finished_summary(run_dir, model_name))
+                done = ranks.from_main(lambda: _finished_summary(run_dir, model_name))
+                return ranks.from_main(lambda: check_finished_run(done, dataset, device, config))
             if not model.requires_training:
-                return ranks.from_main(
+                summary = ranks.from_main(
                     lambda: _write_untrained_run(dataset, run_dir, model, config, device, resolved)
                 )
-            return _fit(
-                dataset, run_dir, model, config, device, resolved, mode == "resume",
-                stop_after_epoch, ranks,
-            )  # fmt: skip
+            else:
+                summary = _fit(
+                    dataset, run_dir, model, config, device, resolved, mode == "resume",
+                    stop_after_epoch, ranks,
+                )  # fmt: skip
+            return ranks.from_main(lambda: check_finished_run(summary, dataset, device, config))
     finally:
         torch.set_num_threads(threads)  # the caller's setting, whatever this run used
 

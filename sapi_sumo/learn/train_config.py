@@ -45,6 +45,7 @@ class TrainConfig:
     max_train_batches_per_epoch: int = 0  # 0 = all (time-boxing on CPU)
     eval_every_epochs: int = 1
     num_threads: int = 0  # torch CPU threads; 0 = torch default
+    fail_on_unused_inputs: bool = False  # an input the model ignores fails the run (input_use.py)
 
     def __post_init__(self) -> None:
         for key in ("epochs", "batch_size", "eval_every_epochs"):

@@ -77,6 +77,11 @@ class TrajectoryModel(nn.Module):
             "in_channels": self.in_channels,
         }
 
+    def seen_inputs(self) -> tuple[str, ...]:
+        """The inputs this model reads: raster channel names (`channel_names`) and
+        "history". The input-use check (learn/input_use.py) warns when one has no effect."""
+        return (*self.channel_names, "history")
+
     def check_inputs(self, raster: torch.Tensor, history: torch.Tensor) -> None:
         """Raise ValueError naming the tensor whose shape breaks the contract."""
         m = self.history_steps

@@ -132,6 +132,9 @@ class HistoryLSTM(TrajectoryModel):
         self.head_fc2 = nn.Linear(head_hidden, self.future_steps * 2)
         self.relu = nn.ReLU()
 
+    def seen_inputs(self) -> tuple[str, ...]:
+        return ("history",)  # the raster is ignored
+
     def forward(self, raster: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
         self.check_inputs(raster, history)
         b, n = history.shape[0], self.future_steps
@@ -176,6 +179,9 @@ class ConstantVelocity(TrajectoryModel):
         steps = torch.arange(1, self.future_steps + 1, dtype=torch.float32)
         self._future_steps: torch.Tensor
         self.register_buffer("_future_steps", steps.view(1, -1, 1), persistent=False)
+
+    def seen_inputs(self) -> tuple[str, ...]:
+        return ("history",)  # the raster is ignored
 
     def forward(self, raster: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
         self.check_inputs(raster, history)

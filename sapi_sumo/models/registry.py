@@ -10,8 +10,8 @@ flag, `num_modes` and a `config` dict; see `base.TrajectoryModel`.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
 
@@ -22,7 +22,7 @@ from sapi_sumo.config import ConfigError
 from sapi_sumo.models.base import TrajectoryModel
 from sapi_sumo.models.baselines import ConstantVelocity, HistoryLSTM, ResNet34
 from sapi_sumo.models.multimodal import SAPIMultiModal
-from sapi_sumo.models.sapi import SAPI, sapi_without
+from sapi_sumo.models.sapi import LEGACY_CONFIG, SAPI, sapi_without
 
 
 @dataclass(frozen=True)
@@ -31,7 +31,8 @@ class ModelSpec:
 
     title: its name in tables; paper_rank: its row in the paper's Table I order (constant
     velocity first, SAPI last, the multi-modal SAPI after it); takes_model_table: the profile's [model] table (SAPI widths)
-    goes to its constructor.
+    goes to its constructor; legacy_config: constructor arguments a saved config without
+    them was built with (options added after checkpoints existed, `rebuild_model`).
     """
 
     name: str
@@ -39,17 +40,28 @@ class ModelSpec:
     title: str
     paper_rank: int
     takes_model_table: bool = False
+    legacy_config: Mapping[str, Any] = field(default_factory=dict)
 
 
 _SPECS = (
-    ModelSpec("sapi", SAPI, "SAPI", 5, takes_model_table=True),
+    ModelSpec("sapi", SAPI, "SAPI", 5, takes_model_table=True, legacy_config=LEGACY_CONFIG),
     # the ablations: without LRA the model sees traffic only (the signal channel, right of
     # way as the LRA is, goes with it); without traffic it sees the LRA (and signal) only
     ModelSpec(
-        "sapi_no_lra", sapi_without("lra", "signal"), "SAPI w/o LRA", 3, takes_model_table=True
+        "sapi_no_lra",
+        sapi_without("lra", "signal"),
+        "SAPI w/o LRA",
+        3,
+        takes_model_table=True,
+        legacy_config=LEGACY_CONFIG,
     ),
     ModelSpec(
-        "sapi_no_traffic", sapi_without("traffic"), "SAPI w/o traffic", 4, takes_model_table=True
+        "sapi_no_traffic",
+        sapi_without("traffic"),
+        "SAPI w/o traffic",
+        4,
+        takes_model_table=True,
+        legacy_config=LEGACY_CONFIG,
     ),
     ModelSpec(
         "sapi_k6",
@@ -57,6 +69,7 @@ _SPECS = (
         "SAPI K=6",
         6,
         takes_model_table=True,
+        legacy_config=LEGACY_CONFIG,
     ),
     ModelSpec("resnet34", ResNet34, "ResNet34", 2),
     ModelSpec("lstm", HistoryLSTM, "LSTM", 1),
@@ -112,6 +125,14 @@ def create_model(
     )
     model.config = {"name": name, **model.config}
     return model
+
+
+def rebuild_model(config: Mapping[str, Any]) -> TrajectoryModel:
+    """The model a saved `model.config` describes (a checkpoint's): `create_model(**config)`,
+    with the model's `legacy_config` filling the arguments a config from before them lacks."""
+    config = dict(config)
+    spec = model_spec(str(config.pop("name")))
+    return create_model(spec.name, **{**spec.legacy_config, **config})
 
 
 def count_parameters(model: nn.Module, trainable_only: bool = False) -> int:

@@ -21,14 +21,14 @@ scene encoder
     squeeze depth                               (B, 32, H/4, W/4)
     Conv2d(32 -> 16, 3, pad 1)                  (B, 16, H/4, W/4)
     flatten, Linear(16*H/4*W/4 -> 1011), ReLU   (B, 1011)
-    Linear(1011 -> m*3), reshape                (B, m, 3)             = T1
+    Linear(1011 -> m*3), LayerNorm, reshape     (B, m, 3)             = T1
 sequence encoder
     S = history / 20 m                          (B, m, 2)
     T2 = concat(T1, S)                          (B, m, 5)
     LSTM(5 -> 128)                              (B, m, 128)
     Conv1d(128 -> 128, 3, pad 1), ReLU          (B, 128, m)
     MaxPool1d(3, stride 1, pad 1)               (B, 128, m)
-    Conv1d(128 -> 64, 3, pad 1), ReLU           (B, 64, m)            = T3
+    Conv1d(128 -> 64, 3, pad 1)                 (B, 64, m)            = T3
 refiner
     T4 = (W1^T S + W2^T T3)^T                   (B, m, 64)
     Reading: S and T3 are taken channel-first, as a Conv1d sees them: S in R^{2 x m},
@@ -42,8 +42,28 @@ decoder
     Linear(256 -> 128), ReLU                    (B, 128)
     Linear(128 -> n*2), reshape, * 20 m         (B, n, 2)
 
-Total at 96 x 48: 4,999,249 parameters (paper: 5,000,329; scene_hidden = 1011 is chosen to
+Total at 96 x 48: 4,999,321 parameters (paper: 5,000,329; scene_hidden = 1011 is chosen to
 land there, everything else is a round width).
+
+Three deviations from a literal reading of the paper keep the raster's route to the decoder
+alive (docs/model-inputs.md has the measurements; each has a switch, and checkpoints written
+before them load with the old behaviour, `LEGACY_CONFIG`):
+
+- `init = "scaled"`: He-normal weights for the layers a ReLU follows, LeCun-normal for the
+  linear ones inside (T1, the refiner's W1 and W2, T3), an LSTM whose 5 inputs reach its gates at unit scale (LeCun input weights,
+  orthogonal recurrent weights, forget-gate bias 1), the decoder's GRU alike, zero biases;
+  the output layer keeps torch's (small first predictions). With torch's defaults the
+  raster's route (T1 -> LSTM -> Conv1d -> T3 -> W2) reached the refiner about 30x weaker than
+  the shortcut W1 S (std 0.01 against 0.37 at the start), so the decoder fitted the history
+  alone and the raster's route never caught up.
+- `t1_norm = True`: a LayerNorm over T1's m*3 values. T1 is a linear output that feeds the
+  LSTM; Adam's per-weight steps at lr 0.003 on the 4,608-wide first FC layer (fed by
+  non-negative ReLU outputs, so a row's steps add up) grew T1 from std 0.02 to over 1,000 in
+  60 steps on `diverse`, saturating the LSTM's gates: no gradient reached the scene encoder
+  again and its weights froze.
+- `t3_activation = "none"`: T3 is the second Conv1d's linear output. It only feeds the
+  linear refiner; a ReLU there died unit by unit (70-100 % of the 64 channels on `diverse`),
+  and with all of them dead the sequence encoder's output was zero for every input.
 """
 
 from __future__ import annotations
@@ -65,6 +85,12 @@ def _channel_indices(raster_channels: Sequence[str], available: Sequence[str]) -
             f"raster_channels must be distinct names from {tuple(available)}, got {names!r}"
         )
     return sorted(available.index(c) for c in names)
+
+
+INIT_MODES = ("scaled", "torch")
+T3_ACTIVATIONS = ("none", "relu")
+LEGACY_CONFIG = {"init": "torch", "t1_norm": False, "t3_activation": "relu"}
+"""The values a checkpoint saved before these options existed was built with."""
 
 
 def sapi_without(*dropped: str):
@@ -99,6 +125,9 @@ class SAPI(TrajectoryModel):
         refiner_dim: int = 64,
         gru_hidden: int = 128,
         decoder_hidden: Sequence[int] = (256, 128),
+        init: str = "scaled",
+        t1_norm: bool = True,
+        t3_activation: str = "none",
     ) -> None:
         super().__init__(
             raster_hw=raster_hw,
@@ -111,6 +140,11 @@ class SAPI(TrajectoryModel):
         self._channels = _channel_indices(raster_channels, names)
         if len(decoder_hidden) != 2:
             raise ValueError(f"decoder_hidden must hold two widths, got {decoder_hidden!r}")
+        if init not in INIT_MODES or t3_activation not in T3_ACTIVATIONS:
+            raise ValueError(
+                f"init must be one of {INIT_MODES} and t3_activation one of {T3_ACTIVATIONS}, "
+                f"got {init!r} and {t3_activation!r}"
+            )
         h, w = self.raster_hw
         if h < 4 or w < 4:
             raise ValueError(f"SAPI needs a raster of at least 4 x 4 pixels, got {h} x {w}")
@@ -126,6 +160,9 @@ class SAPI(TrajectoryModel):
             refiner_dim=refiner_dim,
             gru_hidden=gru_hidden,
             decoder_hidden=tuple(decoder_hidden),
+            init=init,
+            t1_norm=bool(t1_norm),
+            t3_activation=t3_activation,
         )
 
         # scene encoder: the kernel depth equals the number of raster channels, so the depth
@@ -141,6 +178,7 @@ class SAPI(TrajectoryModel):
         conv_h, conv_w = (h + 1) // 2 // 2, (w + 1) // 2 // 2  # conv3d stride 2, then the pool
         self.scene_fc1 = nn.Linear(conv2d_channels * conv_h * conv_w, scene_hidden)
         self.scene_fc2 = nn.Linear(scene_hidden, m * 3)
+        self.t1_norm = nn.LayerNorm(m * 3) if t1_norm else nn.Identity()
 
         # sequence encoder
         self.lstm = nn.LSTM(3 + 2, lstm_hidden, batch_first=True)
@@ -158,6 +196,48 @@ class SAPI(TrajectoryModel):
         self.decoder_fc2 = nn.Linear(decoder_hidden[0], decoder_hidden[1])
         self.output = nn.Linear(decoder_hidden[1], n * 2)
         self.relu = nn.ReLU()
+        self.t3_relu = t3_activation == "relu"
+        if init == "scaled":
+            self._scaled_init()
+
+    # Layers a ReLU follows (He init; the input-use check counts their dead units) and the
+    # linear ones (LeCun init), by attribute name.
+    def relu_layers(self) -> tuple[str, ...]:
+        """Names of the layers whose outputs pass through a ReLU, in forward order."""
+        t3 = ("conv1d_b",) if self.t3_relu else ()
+        return (
+            "conv3d", "conv2d", "scene_fc1", "conv1d_a", *t3, "decoder_fc1", "decoder_fc2"
+        )  # fmt: skip
+
+    def seen_inputs(self) -> tuple[str, ...]:
+        return (*(self.channel_names[i] for i in self._channels), "history")
+
+    def _scaled_init(self) -> None:
+        """Weights that keep every route at unit scale (module docstring, `init`)."""
+        linear = ["scene_fc2", "refiner_w1", "refiner_w2"]  # the output layer keeps torch's
+        linear += [] if self.t3_relu else ["conv1d_b"]
+        for name in (*self.relu_layers(), *linear):
+            layer = getattr(self, name)
+            if name in linear:
+                nn.init.normal_(layer.weight, std=layer.weight[0].numel() ** -0.5)
+            else:
+                nn.init.kaiming_normal_(layer.weight, nonlinearity="relu")
+            if layer.bias is not None:
+                nn.init.zeros_(layer.bias)
+        hidden = self.lstm.hidden_size
+        nn.init.normal_(self.lstm.weight_ih_l0, std=self.lstm.input_size**-0.5)
+        with torch.no_grad():
+            for gate in range(4):  # input, forget, cell, output gate blocks
+                nn.init.orthogonal_(self.lstm.weight_hh_l0[gate * hidden : (gate + 1) * hidden])
+            self.lstm.bias_ih_l0.zero_()
+            self.lstm.bias_hh_l0.zero_()
+            self.lstm.bias_ih_l0[hidden : 2 * hidden] = 1.0  # forget gate: remember at first
+            width = self.gru.hidden_size  # the decoder's GRU: the same, without a forget gate
+            nn.init.normal_(self.gru.weight_ih_l0, std=self.gru.input_size**-0.5)
+            for gate in range(3):  # reset, update, new
+                nn.init.orthogonal_(self.gru.weight_hh_l0[gate * width : (gate + 1) * width])
+            self.gru.bias_ih_l0.zero_()
+            self.gru.bias_hh_l0.zero_()
 
     # None: fold the Conv3d into a 2-D convolution on CPU (faster), use it as is elsewhere.
     # Exporters (ONNX) set False: a computed weight is no constant for them.
@@ -214,7 +294,7 @@ class SAPI(TrajectoryModel):
                 raster = raster[:, :, channels]
         x = self._scene_maps(raster)  # (B, C2, H/4, W/4): Conv3d, AvgPool3d, squeeze, Conv2d
         x = self.relu(self.scene_fc1(x.flatten(1)))  # (B, scene_hidden)
-        t1 = self.scene_fc2(x).view(b, m, 3)  # (B, m, 3)
+        t1 = self.t1_norm(self.scene_fc2(x)).view(b, m, 3)  # (B, m, 3)
 
         # sequence encoder
         s = history.float() / POSITION_SCALE_M  # (B, m, 2)
@@ -222,7 +302,9 @@ class SAPI(TrajectoryModel):
         y, _ = self.lstm(t2)  # (B, m, lstm_hidden)
         y = self.relu(self.conv1d_a(y.transpose(1, 2)))  # (B, conv1d_channels, m)
         y = self.pool1d(y)  # (B, conv1d_channels, m)
-        t3 = self.relu(self.conv1d_b(y))  # (B, sequence_channels, m)
+        t3 = self.conv1d_b(y)  # (B, sequence_channels, m)
+        if self.t3_relu:
+            t3 = self.relu(t3)
 
         # refiner: T4 = (W1^T S + W2^T T3)^T, computed directly in (B, m, k) layout
         t4 = self.refiner_w1(s) + self.refiner_w2(t3.transpose(1, 2))  # (B, m, k)

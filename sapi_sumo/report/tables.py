@@ -50,17 +50,35 @@ def _fmt(value: Any, digits: int = 2) -> str:
     return f"{value:.{digits}f}"
 
 
+USE_INPUTS = ("lra", "traffic", "signal", "history")
+
+
+def input_use_cell(entry: Mapping[str, Any]) -> str:
+    """`+1.21 / +0.10 / +9.80`: the 6 s ADE change when LRA, traffic (signal) and history are
+    zeroed in turn; `-` for an input the model does not read, `!` after a run with warnings."""
+    use = entry.get("input_use")
+    if not use:
+        return "-"
+    cells = [
+        f"{use['inputs'][name]['delta_ade_6s_m']:+.2f}" if use["inputs"][name]["seen"] else "-"
+        for name in USE_INPUTS
+        if name in use["inputs"]
+    ]
+    return " / ".join(cells) + (" !" if use.get("warnings") else "")
+
+
 def markdown_table(models: Sequence[Mapping[str, Any]], subset: str | None = None) -> str:
     """The paper-style table: one row per model, in the given order; `subset` takes the
-    metrics of that sample subset (`moving`, `seen`, `held_out`) instead of all samples."""
+    metrics of that sample subset (`moving`, `seen`, `held_out`) instead of all samples.
+    The input-use column (all samples) is the 6 s ADE change when each input is zeroed."""
     head = ["model", "run", "trained on"] + [title for _, title in TABLE_COLUMNS]
-    head += ["samples", "samples/s"]
+    head += ["samples", "samples/s", "zeroed LRA / traffic / (signal /) history: Δ 6 s ADE (m)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for entry in models:
         m = entry["metrics"] if subset is None else entry["subsets"][subset]
         cells = [entry["title"], f"`{entry['label']}`", str(entry.get("trained_on") or "-")]
         cells += [_fmt(m[key], 3 if key == "miss_rate_2m_6s" else 2) for key, _ in TABLE_COLUMNS]
-        cells += [str(m["count"]), _fmt(entry["samples_per_s"], 0)]
+        cells += [str(m["count"]), _fmt(entry["samples_per_s"], 0), input_use_cell(entry)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -105,9 +123,15 @@ def results_markdown(results: Mapping[str, Any]) -> str:
     """results.md: the main table, the breakdowns (6 s ADE) and the paper's Table I."""
     models = results["models"]
     ds = results["dataset"]
+    warned = [
+        f"> **Warning** `{e['label']}`: {line}"
+        for e in models
+        for line in (e.get("input_use") or {}).get("warnings", [])
+    ]
     parts = [
         f"# Evaluation on `{ds['name']}` ({results['split']} split, {ds['samples']} samples)",
         "",
+        *([*warned, ""] if warned else []),
         f"Displacement errors in metres over the {FUTURE_STEPS} future steps of {STEP_S} s; "
         "FDE at 4 s and 6 s with their standard deviation over samples; miss rate = share of "
         f"samples more than 2 m off at 6 s. Device: {results['device']}; samples/s is model "
@@ -139,6 +163,8 @@ def results_markdown(results: Mapping[str, Any]) -> str:
         ]
     if "held_out" in subsets:
         parts += [generalisation_markdown(models, subsets), ""]
+    if any(e.get("input_use") for e in models):
+        parts += [input_use_markdown(models), ""]
     for grouping in BREAKDOWN_COLUMNS:
         parts += [f"## 6 s ADE (m) by {grouping}", "", _breakdown_table(models, grouping), ""]
     parts += [
@@ -160,6 +186,41 @@ def results_markdown(results: Mapping[str, Any]) -> str:
         for kind, render in results["renders"].items():
             parts.append(f"- {kind}: `{render['file']}` (sample `{render['sample_id']}`)")
     return "\n".join(parts) + "\n"
+
+
+def input_use_markdown(models: Sequence[Mapping[str, Any]]) -> str:
+    """Per model: each input zeroed in turn (6 s ADE change, mean shift of the 6 s point),
+    the share of dead units per layer, and the warnings (learn/input_use.py)."""
+    checked = [e for e in models if e.get("input_use")]
+    names = [
+        n for n in (*USE_INPUTS[:-1], "raster", "history") if n in checked[0]["input_use"]["inputs"]
+    ]
+    head = ["model", "run", "samples"] + [f"{n}: Δ ADE / shift 6 s (m)" for n in names]
+    head += ["dead units"]
+    lines = [
+        "## Input use",
+        "",
+        "Each input zeroed in turn, the rest as given: the change of 6 s ADE (> 0: the input "
+        "helps) and the mean shift of the 6 s prediction; `-` where the model does not read "
+        "the input. Dead units: share of a layer's units whose pre-ReLU output is <= 0 on "
+        "every sample checked.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for entry in checked:
+        use = entry["input_use"]
+        cells = [entry["title"], f"`{entry['label']}`", str(use["samples"])]
+        for name in names:
+            i = use["inputs"][name]
+            shown = f"{i['delta_ade_6s_m']:+.2f} / {i['shift_6s_m']:.2f}"
+            cells.append(shown if i["seen"] else f"- ({shown})")
+        dead = [f"{n} {100 * d:.0f} %" for n, d in use["dead_units"].items()]
+        cells.append(", ".join(dead) or "-")
+        lines.append("| " + " | ".join(cells) + " |")
+    for entry in checked:
+        lines += [f"- `{entry['label']}`: {w}" for w in entry["input_use"]["warnings"]]
+    return "\n".join(lines)
 
 
 def generalisation_markdown(models: Sequence[Mapping[str, Any]], counts: Mapping[str, int]) -> str:
@@ -212,6 +273,8 @@ __all__ = [
     "PAPER_TABLE_I",
     "TABLE_COLUMNS",
     "generalisation_markdown",
+    "input_use_cell",
+    "input_use_markdown",
     "json_safe",
     "markdown_table",
     "multimodal_table",
