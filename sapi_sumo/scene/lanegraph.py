@@ -43,6 +43,7 @@ from functools import cache
 
 import numpy as np
 
+from sapi_sumo.scene.lane_boundaries import boundary_polygon
 from sapi_sumo.sumo.netreader import Lane, LaneGraph
 
 BEHIND_M = 5.0  # c1/c3 start this far behind the position when no vehicle length is given
@@ -232,10 +233,13 @@ def segment_polygon(
 
     Positions are SUMO lane positions, mapped onto the shape proportionally to its length.
     The strip is the centre line offset by +-width/2 (mitred at bends), left side forward
-    then right side back. inset_m shrinks it on all sides (ends and half-width), which a
+    then right side back; a lane with painted boundaries (an Argoverse 2 map) follows them
+    instead (`boundary_polygon`). inset_m shrinks it on all sides (ends and half-width), which a
     rasteriser that fills every touched pixel uses to undo its half-pixel growth. Returns an
     empty (0, 2) array for a degenerate piece.
     """
+    if lane.left_boundary_xy_m is not None:
+        return boundary_polygon(lane, s_start_m, s_end_m, inset_m)
     geom = lane_geometry(lane)
     if geom is None or s_end_m <= s_start_m:
         return np.zeros((0, 2))
@@ -257,6 +261,18 @@ def segment_polygon(
         (cx - ox * half, cy - oy * half) for (cx, cy), (ox, oy) in zip(centre, offsets, strict=True)
     ]
     return np.array(left + right[::-1], dtype=np.float64)
+
+
+def reaches_map_edge(graph: LaneGraph, segments: Iterable[Segment]) -> bool:
+    """Whether an LRA (`reachable_segments`) runs into the edge of the map: one of its lanes
+    is taken to its end and has no successor at all, so the search stopped before d. (On a
+    cropped map, Argoverse 2's, that is where the crop cut the road; nothing in the search
+    itself changes.)"""
+    for lane_id, _, s_end in segments:
+        lane = graph.lanes[lane_id]
+        if not lane.successors and s_end >= lane.length_m - 1e-6:
+            return True
+    return False
 
 
 def _along(geom: LaneGeometry, piece: int, t_m: float) -> tuple[float, float]:
