@@ -30,6 +30,7 @@ from torch import nn
 
 from sapi_sumo.data.manifest import DatasetInfo
 from sapi_sumo.io import claim_folder
+from sapi_sumo.learn.augment import augmented
 from sapi_sumo.learn.checkpoint import capture_rng, load_checkpoint, restore_rng, save_checkpoint
 from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
 from sapi_sumo.learn.distributed import ONE_PROCESS, Ranks
@@ -193,7 +194,9 @@ def _fit(
         stream.set_epoch(epoch)
         started = time.perf_counter()
         count = min(batches, stream.steps_per_epoch())
-        bar = progress(ranks.lockstep(loader, count), f"epoch {epoch}/{config.epochs}",
+        batches_in = augmented(loader, config.augment, metres_per_px=datasets[0].metres_per_px,
+                               seed=config.seed + 7919 * ranks.rank, first_step=state.step)  # fmt: skip
+        bar = progress(ranks.lockstep(batches_in, count), f"epoch {epoch}/{config.epochs}",
                        total=count, unit="batch", leave=False)  # fmt: skip
         state.step, train_loss, lr = train_epoch(
             net, bar, optimizer, scaler, config, step=state.step, total_steps=total_steps,

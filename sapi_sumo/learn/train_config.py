@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
-from sapi_sumo.config import dataclass_from_table, require
+from sapi_sumo.config import ConfigError, dataclass_from_table, require
+from sapi_sumo.learn.augment import AugmentConfig
 
 # TrainConfig fields a resumed run must share with the run it continues (others may change)
 RESUME_FIXED = (
@@ -22,6 +23,7 @@ RESUME_FIXED = (
     "seed",
     "max_train_batches_per_epoch",
     "data_weights",
+    "augment",
 )
 
 
@@ -50,6 +52,7 @@ class TrainConfig:
     # order (data/mix.py); () = every row group once an epoch
     data_weights: tuple[float, ...] = ()
     init: str = ""  # a run folder (or checkpoint) whose best weights a fresh run starts from
+    augment: AugmentConfig = field(default_factory=AugmentConfig)  # [train.augment], augment.py
     fail_on_unused_inputs: bool = False  # an input the model ignores fails the run (input_use.py)
 
     def __post_init__(self) -> None:
@@ -101,7 +104,12 @@ class TrainConfig:
 def train_config_from_profile(profile: Mapping[str, Any]) -> tuple[TrainConfig, dict[str, Any]]:
     """(TrainConfig from `[train]`, create_model kwargs from the optional `[model]` table)."""
     source = str(profile.get("_source", "<profile>"))
-    config = dataclass_from_table(TrainConfig, profile.get("train", {}), source, "train")
+    table = dict(profile.get("train", {}))
+    augment = table.pop("augment", {})
+    if not isinstance(augment, Mapping):
+        raise ConfigError(f"{source}: train.augment: {augment!r} is not a table")
+    table["augment"] = dataclass_from_table(AugmentConfig, augment, source, "train.augment")
+    config = dataclass_from_table(TrainConfig, table, source, "train")
     return config, dict(profile.get("model", {}))
 
 
