@@ -152,6 +152,7 @@ def av2_samples(
     raster_cfg = RasterConfig(
         height_px=config.height_px, width_px=config.width_px,
         metres_per_px=config.metres_per_px, d_m=config.d_m,
+        traffic_encoding=config.traffic_encoding,
     )  # fmt: skip
     schema = flagged_schema(sample_schema(config.raster_shape, config.metres_per_px, config.d_m))
     offsets = np.arange(HISTORY_STEPS + FUTURE_STEPS) * TICKS_PER_STEP - 44  # around the end

@@ -10,6 +10,7 @@ from typing import Any
 from sapi_sumo.config import dataclass_from_table, require
 from sapi_sumo.data.schema import SPLITS, RasterShape
 from sapi_sumo.scene.lra import LRA_MODES
+from sapi_sumo.scene.traffic_marks import TRAFFIC_ENCODINGS
 
 
 @dataclass(frozen=True)
@@ -52,9 +53,18 @@ class DatasetConfig:
     # Right of way in the LRA (issue 12): "static" = the paper's (today's bytes), "signal" =
     # channel 0 cut at red lights, "signal_channel" = a third channel with the signal state.
     lra: str = "static"
+    # Traffic channel: "paper" (today's bytes) or "heading_mark", a 255 nose on every box that
+    # shows the way it faces (scene/traffic_marks.py, docs/model-inputs.md)
+    traffic_encoding: str = "paper"
 
     def __post_init__(self) -> None:
         require(self.lra in LRA_MODES, "lra", self.lra, f"must be one of {list(LRA_MODES)}")
+        require(
+            self.traffic_encoding in TRAFFIC_ENCODINGS,
+            "traffic_encoding",
+            self.traffic_encoding,
+            f"must be one of {list(TRAFFIC_ENCODINGS)}",
+        )
         for key in ("duration_s", "max_distance_to_junction_m", "metres_per_px", "d_m"):
             require(getattr(self, key) > 0, key, getattr(self, key), "must be > 0")
         require(self.warmup_s >= 0, "warmup_s", self.warmup_s, "must be >= 0")

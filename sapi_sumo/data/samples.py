@@ -54,6 +54,7 @@ def samples_table(task: Task) -> pa.Table:
         metres_per_px=cfg.metres_per_px,
         d_m=cfg.d_m,
         lra=cfg.lra,
+        traffic_encoding=cfg.traffic_encoding,
     )
     shape = cfg.raster_shape
     schema = sample_schema(shape, cfg.metres_per_px, cfg.d_m, cfg.lra)

@@ -81,6 +81,7 @@ def raster_config(info: DatasetInfo) -> RasterConfig:
         metres_per_px=float(table.get("metres_per_px", info.metres_per_px)),
         d_m=float(table.get("d_m", info.manifest.get("d_m", 100.0))),
         lra=info.lra,
+        traffic_encoding=str(table.get("traffic_encoding", "paper")),
     )
 
 

@@ -52,6 +52,7 @@ import numpy as np
 from sapi_sumo.scene.frames import world_to_pixel_affine
 from sapi_sumo.scene.lanegraph import BEHIND_M, NO_LANES, segment_polygon
 from sapi_sumo.scene.lra import LRA_MODES, LraCache, LraPolygons
+from sapi_sumo.scene.traffic_marks import TRAFFIC_ENCODINGS, draw_heading_marks
 from sapi_sumo.sumo.netreader import LaneGraph
 
 _SHIFT = 4  # cv2 fixed-point bits: vertices at 1/16 pixel
@@ -80,6 +81,7 @@ class RasterConfig:
     behind_m: float | None = None
     lra_pos_step_m: float = 0.5
     lra: str = "static"
+    traffic_encoding: str = "paper"  # or "heading_mark" (scene/traffic_marks.py)
 
     @property
     def channels(self) -> int:
@@ -89,6 +91,8 @@ class RasterConfig:
     def __post_init__(self) -> None:
         if self.lra not in LRA_MODES:
             raise ValueError(f"lra must be one of {LRA_MODES}, got {self.lra!r}")
+        if self.traffic_encoding not in TRAFFIC_ENCODINGS:
+            raise ValueError(f"traffic_encoding must be one of {TRAFFIC_ENCODINGS}")
         if self.height_px <= 0 or self.width_px <= 0:
             raise ValueError(f"raster size must be positive, got {self.height_px}x{self.width_px}")
         if self.metres_per_px <= 0 or self.d_m <= 0 or self.lra_pos_step_m <= 0:
@@ -228,6 +232,12 @@ class Rasteriser:
         if cfg.channels == 3:
             self._draw(out[:, 2], affine, [signal for _, signal in both])
         self._draw_traffic(out, affine, targets, x, y, heading, speed_mps, length_m, width_m)
+        if cfg.traffic_encoding != "paper":  # the paper's bytes stay the paper's
+            draw_heading_marks(
+                out[:, 1], lambda a, p: _to_fixed(_apply(a, p)), affine, targets, x, y, heading,
+                length_m, width_m, inset_m=self.inset_m, metres_per_px=cfg.metres_per_px,
+                line=self._line, shift=_SHIFT,
+            )  # fmt: skip
         return out
 
     def _draw(self, images: np.ndarray, affine: np.ndarray, polygons: list) -> None:
