@@ -36,6 +36,7 @@ COMMANDS = {
     "model-summary": "model_summary",
     "eval": "evaluate",
     "table": "table",
+    "compare": "compare",
     "export": "export",
     "export-av2": "export_av2",
     "import-av2": "import_av2",

@@ -25,7 +25,12 @@ def _batch(b: int = 4) -> dict[str, torch.Tensor]:
     t = torch.arange(M, dtype=torch.float32) - (M - 1)
     history = torch.stack([torch.zeros(M), 2.0 * t], -1).expand(b, M, 2).clone()
     future = torch.stack([torch.zeros(15), 2.0 * torch.arange(1, 16.0)], -1).expand(b, 15, 2)
-    return {"raster": raster, "history": history, "future": future.clone(), "index": torch.arange(b)}
+    return {
+        "raster": raster,
+        "history": history,
+        "future": future.clone(),
+        "index": torch.arange(b),
+    }
 
 
 def _run(config: AugmentConfig, batch=None, step: int = 0) -> dict[str, torch.Tensor]:
@@ -46,9 +51,7 @@ def test_the_same_seed_and_step_give_the_same_batch_another_step_another():
     a, b, c = _run(config), _run(config), _run(config, step=1)
     assert all(torch.equal(a[k], b[k]) for k in ("raster", "history", "future"))
     assert not torch.equal(a["history"], c["history"])
-    looped = list(
-        augmented([_batch(), _batch()], config, metres_per_px=RES, seed=1, first_step=0)
-    )
+    looped = list(augmented([_batch(), _batch()], config, metres_per_px=RES, seed=1, first_step=0))
     assert torch.equal(looped[0]["raster"], a["raster"])
     assert torch.equal(looped[1]["raster"], c["raster"])
 

@@ -119,6 +119,7 @@ def test_every_command_resolves_to_its_module(name):
         + (["--data", "d", "--out", "o"] if name == "export-av2" else [])
         + (["--av2", "a", "--data", "d"] if name == "import-av2" else [])
         + (["--run", "r"] if name == "export" else [])
+        + (["--data", "d", "--group", "g=r"] if name == "compare" else [])
         + (["--run", "r", "--data", "d", "--sample", "s"] if name == "whatif" else [])
     )
     assert args.command == name

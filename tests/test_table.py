@@ -16,11 +16,20 @@ from sapi_sumo.report.stats import group_ids, paired_comparison, per_sample_ade,
 @pytest.fixture(scope="module")
 def table(tiny_dataset, tmp_path_factory):
     root = tmp_path_factory.mktemp("table")
+    assert cli(_argv(tiny_dataset, root)) == 0
+    return root
+
+
+def _argv(tiny_dataset, root) -> list[str]:
+    """SAPI and constant velocity, a row trained elsewhere (here: the same data again) and
+    the zero-shot column on a reference dataset (here: the tiny data's own test split)."""
     argv = ["table", "sapi", "constant_velocity", "--profile", "tiny", "--data", str(tiny_dataset)]
     argv += ["--runs-root", str(root / "runs"), "--out", str(root / "results")]
-    argv += ["--table.epochs=1", "--per_model.sapi.max_train_batches_per_epoch=3"]
-    assert cli(argv) == 0
-    return root
+    argv += ["--table.epochs=1", "--table.per_model.sapi.max_train_batches_per_epoch=3"]
+    extra = "--table.extra.sapi_elsewhere"
+    argv += [f"{extra}.model=sapi", f"{extra}.profile=tiny", f"{extra}.data={tiny_dataset}"]
+    argv += [f'{extra}.title="SAPI (elsewhere)"', f"--table.reference_data={tiny_dataset}"]
+    return argv
 
 
 def _saved(root, model, seed):
@@ -65,13 +74,30 @@ def test_paired_statistics_recompute_from_the_predictions(table):
 
 def test_a_second_run_reuses_every_finished_run(table, tiny_dataset, capsys):
     before = (table / "results" / "table1-tiny.json").read_text()
-    argv = ["table", "sapi", "constant_velocity", "--profile", "tiny", "--data", str(tiny_dataset)]
-    argv += ["--runs-root", str(table / "runs"), "--out", str(table / "results")]
-    argv += ["--table.epochs=1", "--per_model.sapi.max_train_batches_per_epoch=3"]
-    assert cli(argv) == 0
+    assert cli(_argv(tiny_dataset, table)) == 0
     after = json.loads((table / "results" / "table1-tiny.json").read_text())
     rows = {r["model"]: r["columns"] for r in after["rows"]}
     assert rows == {r["model"]: r["columns"] for r in json.loads(before)["rows"]}
+
+
+def test_rows_trained_elsewhere_and_the_zero_shot_column(table):
+    result = json.loads((table / "results" / "table1-tiny.json").read_text())
+    elsewhere = next(r for r in result["rows"] if r["model"] == "sapi_elsewhere")
+    assert elsewhere["title"] == "SAPI (elsewhere)" and elsewhere["seeds"] == [1, 2]
+    assert elsewhere["cost"]["lr"] == next(
+        r["cost"]["lr"] for r in result["rows"] if r["model"] == "sapi"
+    )  # the lr the sweep chose for SAPI
+    assert "paired_vs_sapi" in elsewhere
+    reference = result["reference"]
+    vs_cv = reference["vs_constant_velocity"]["groups"]
+    assert set(vs_cv) == {"sapi", "constant_velocity", "sapi_elsewhere"}
+    saved = _saved(table, "reference-sapi", 1)  # the reference's predictions, per seed
+    moving = reference["vs_sapi"]["subsets"]["moving"]["samples"]
+    assert 0 < moving <= len(saved["gt"])
+    paired = vs_cv["sapi"]["paired_vs_reference"]["moving"]
+    assert paired["ci_low_m"] <= paired["mean_diff_m"] <= paired["ci_high_m"]
+    markdown = (table / "results" / "table1-tiny.md").read_text()
+    assert "## Zero-shot on the real reference" in markdown and "SAPI (elsewhere)" in markdown
 
 
 @pytest.mark.parametrize(

@@ -5,7 +5,13 @@ For the profile's dataset (built if missing), every registered model (or the nam
    with the best validation 6 s ADE kept;
 2. one run per seed at that lr, trained until early stopping (`patience`) or `epochs`;
 3. every seed's run evaluated on the test split, predictions saved;
-4. results/table1-<profile>.json and .md (report/table1.py): every column as mean ± std over
+4. rows trained elsewhere (`[table.extra.<label>]`: a model trained on another profile's
+   dataset, e.g. SAPI on `diverse`), three seeds at the lr the table chose for that model,
+   predicted on this profile's test split like every other row;
+5. with `[table] reference_data` (an `import-av2` dataset, imported from `reference_av2` when
+   missing), every row's seeds zero-shot on its test split: 6 s ADE on moving targets, paired
+   against SAPI and against constant velocity (report/seed_groups.py);
+6. results/table1-<profile>.json and .md (report/table1.py): every column as mean ± std over
    seeds, paired comparisons against SAPI, breakdowns, samples seen, wall time, versions and
    the exact commands that reproduce each run.
 
@@ -53,6 +59,10 @@ class TableConfig:
     n_boot: int = 2000
     # model -> {"epochs", "sweep_epochs", "max_train_batches_per_epoch", "lrs", "note"}
     per_model: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # label -> {"model", "profile", "data", "title", "overrides", "lr"}: rows trained elsewhere
+    extra: dict[str, dict[str, Any]] = field(default_factory=dict)
+    reference_data: str = ""  # an imported real dataset: the zero-shot column (its test split)
+    reference_av2: str = ""  # the AV2 folder reference_data is imported from when missing
 
     def __post_init__(self) -> None:
         require(
@@ -70,6 +80,14 @@ class TableConfig:
         for key in ("sweep_epochs", "epochs", "num_threads", "n_boot"):
             require(getattr(self, key) >= 1, key, getattr(self, key), "must be >= 1")
         require(self.patience >= 0, "patience", self.patience, "must be >= 0")
+        for label, row in self.extra.items():
+            unknown = set(row) - {"model", "profile", "data", "title", "overrides", "lr"}
+            require(
+                not unknown and {"model", "profile", "data"} <= set(row),
+                f"extra.{label}",
+                sorted(row),
+                "needs model, profile, data (may add title, overrides, lr)",
+            )
         allowed = {"epochs", "sweep_epochs", "max_train_batches_per_epoch", "lrs", "note"}
         for model, table in self.per_model.items():
             unknown = set(table) - allowed
@@ -133,7 +151,11 @@ def run(args: argparse.Namespace) -> int:
         runs, costs = {}, {}
         for model in names:
             runs[model], costs[model] = _model_runs(args, profile, config, dataset, root, model)
+        for label, row in config.extra.items():
+            runs[label], costs[label] = _extra_runs(args, config, dataset, root, label, row, costs)
         table = _table(runs, costs, config, dataset)
+        if config.reference_data:
+            table["reference"] = _reference(args, config, root, runs)
     table["meta"] = _meta(
         args, profile, config, dataset, time.perf_counter() - started, load_before
     )
@@ -204,8 +226,8 @@ def _train(
                                    num_threads=config.num_threads, device=args.device)  # fmt: skip
     if lr is not None:
         changes["lr"] = lr
-    if max_batches:
-        changes["max_train_batches_per_epoch"] = max_batches
+    # the table's budget, not [per_model]'s time-box for `make train` (0 = every batch)
+    changes["max_train_batches_per_epoch"] = max_batches
     train_config = replace(train_config, **changes)
     command = (
         f"sapi-sumo train --model {model} --profile {args.profile} --data {args.data or 'data/' + Path(args.profile).stem} "
@@ -215,6 +237,82 @@ def _train(
     summary = train(_data(args), run_dir, model, train_config, model_kwargs=model_kwargs, resume=True,
                     profile_source=profile.get("_source"))  # fmt: skip
     return summary, command
+
+
+def _extra_runs(args, config: TableConfig, dataset, root: Path, label: str, row: dict, costs):
+    """A row trained on another profile's dataset (built if missing), predicted on this
+    table's test split: ([preds per seed], cost)."""
+    from sapi_sumo.config import load_profile
+    from sapi_sumo.data.builder import build_dataset
+    from sapi_sumo.data.config import dataset_config
+
+    overrides = [*args.overrides, *row.get("overrides", [])]
+    profile = load_profile(row["profile"], overrides)
+    data = Path(row["data"])
+    if not (data / "manifest.json").is_file():
+        build_dataset(dataset_config(profile), data, workers=args.workers, profile=row["profile"])
+    xargs = argparse.Namespace(**{**vars(args), "profile": row["profile"], "data": data})
+    xargs.overrides = overrides
+    model = row["model"]
+    lr = row.get("lr") or costs.get(model, {}).get("lr") or config.budget(model)["lrs"][0]
+    preds, seconds, seen, commands = [], [], [], []
+    for seed in config.seeds:
+        run_dir = root / label / f"seed{seed}"
+        summary, command = _train(xargs, profile, config, model, run_dir, lr=lr, seed=seed,
+                                  epochs=config.epochs, patience=config.patience, max_batches=0)  # fmt: skip
+        seconds.append(_run_seconds(run_dir))
+        seen.append(summary["step"] * _batch_size(profile, model))
+        commands.append(command)
+        preds.append(_predictions(args, root, label, seed, run_dir, dataset))
+    cost = {"lr": float(lr), "seconds_per_seed": seconds, "samples_seen": float(np.mean(seen)),
+            "commands": commands, "title": row.get("title", label), "trained_on": str(data)}  # fmt: skip
+    return preds, cost
+
+
+def _reference(args, config: TableConfig, root: Path, runs: dict) -> dict:
+    """Every row's seeds on the real reference's test split, paired against SAPI and constant
+    velocity on all samples and moving targets (report/seed_groups.py)."""
+    from sapi_sumo.data.manifest import open_dataset
+    from sapi_sumo.report.seed_groups import compare_groups, subset_masks_of
+
+    data = Path(config.reference_data)
+    if not (data / "manifest.json").is_file():
+        _import_reference(args, config, data)
+    reference = open_dataset(data)
+    groups = {
+        label: [
+            _predictions(
+                args,
+                root,
+                f"reference-{label}",
+                int(p["seed"]),
+                root / label / f"seed{int(p['seed'])}",
+                reference,
+            )  # fmt: skip
+            for p in preds
+        ]
+        for label, preds in runs.items()
+    }
+    subsets = subset_masks_of(next(iter(groups.values()))[0])
+    out = {"data": str(data), "samples": reference.split_rows("test")}
+    for name in ("sapi", "constant_velocity"):
+        if name in groups:
+            out[f"vs_{name}"] = compare_groups(
+                groups, reference=name, subsets=subsets, n_boot=config.n_boot
+            )
+    return out
+
+
+def _import_reference(args, config: TableConfig, data: Path) -> None:
+    from sapi_sumo.config import ConfigError, load_profile
+    from sapi_sumo.data.av2_import import ImportOptions, import_av2
+    from sapi_sumo.data.config import dataset_config
+
+    if not config.reference_av2:
+        raise ConfigError(f"{data}: no reference dataset there, and [table] reference_av2 is unset")
+    raster = dataset_config(load_profile(args.profile, args.overrides))  # this table's geometry
+    options = ImportOptions(profile=str(args.profile))
+    import_av2(Path(config.reference_av2), data, options, raster, workers=args.workers)
 
 
 def _data(args) -> Path:
@@ -252,28 +350,10 @@ def _predictions(args, root: Path, model: str, seed: int, run_dir: Path, dataset
 
 
 def _table(runs, costs, config: TableConfig, dataset) -> dict:
-    from sapi_sumo.report.table1 import build_table
+    from sapi_sumo.report.table1 import build_table, leader_within_30m
 
     leader = leader_within_30m(dataset, "test")
     return build_table(runs, costs, leader=leader, n_boot=config.n_boot)
-
-
-def leader_within_30m(
-    dataset, split: str, ahead_m: float = 30.0, half_width_m: float = 1.75
-) -> np.ndarray:
-    """(N,) True where the last history frame's traffic channel has a vehicle in the target's
-    lane corridor (+-half_width_m) within `ahead_m` ahead: what SAPI could see of a leader."""
-    from sapi_sumo.data.stream import make_loader
-
-    h, w = dataset.raster_hw
-    res = dataset.metres_per_px
-    rows = slice(max(0, int(round(h - ahead_m / res))), h)
-    cols = slice(int(round(w / 2 - half_width_m / res)), int(round(w / 2 + half_width_m / res)))
-    out = np.zeros(dataset.split_rows(split), bool)
-    for batch in make_loader(dataset, split, 512, shuffle=False):
-        traffic = batch["raster"][:, -1, 1, rows, cols].numpy()
-        out[batch["index"].numpy()] = traffic.reshape(len(traffic), -1).max(axis=1) > 0
-    return out
 
 
 def _meta(args, profile, config, dataset, wall_s: float, load_before) -> dict:
@@ -318,4 +398,4 @@ def _json_safe(obj: Any) -> Any:
     return json_safe(obj)
 
 
-__all__ = ["TableConfig", "leader_within_30m", "table_config"]
+__all__ = ["TableConfig", "table_config"]

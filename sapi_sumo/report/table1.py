@@ -16,8 +16,10 @@ from typing import Any
 import numpy as np
 
 from sapi_sumo.data.policy import still_mask
+from sapi_sumo.data.stream import make_loader
 from sapi_sumo.learn.metrics import paper_metrics
 from sapi_sumo.models.registry import model_title, paper_rank
+from sapi_sumo.report.seed_groups import comparison_markdown
 from sapi_sumo.report.stats import group_ids, paired_comparison, per_sample_ade, spread
 from sapi_sumo.report.tables import PAPER_TABLE_I, TABLE_COLUMNS
 
@@ -81,7 +83,7 @@ def build_table(
         per_seed = [paper_metrics(p["pred"], p["gt"]) for p in runs[name]]
         row: dict[str, Any] = {
             "model": name,
-            "title": model_title(name),
+            "title": costs.get(name, {}).get("title") or model_title(name),
             "seeds": [p.get("seed") for p in runs[name]],
             "columns": {key: spread([m[key] for m in per_seed]) for key, _ in TABLE_COLUMNS},
             "subsets_ade_6s": {
@@ -122,6 +124,38 @@ def _pm(stats: Mapping[str, float], digits: int = 2) -> str:
     if stats.get("n", 1) < 2:
         return f"{stats['mean']:.{digits}f}"
     return f"{stats['mean']:.{digits}f} ± {stats['std']:.{digits}f}"
+
+
+def _reference_markdown(reference: Mapping[str, Any]) -> list[str]:
+    """The zero-shot column: every row's seeds on the real reference, paired."""
+    out = [
+        f"## Zero-shot on the real reference `{reference['data']}` ({reference['samples']} "
+        "samples)",
+        "",
+        "Every row's seeds, trained on synthetic data only, on real traffic; `moving`: targets "
+        "that move at least 1 m; the LRA flags come from the import (the map's crop).",
+        "",
+    ]
+    for key, name in (("vs_sapi", "SAPI"), ("vs_constant_velocity", "constant velocity")):
+        if key in reference:
+            out += [f"### Against {name}", "", comparison_markdown(reference[key])]
+    return out
+
+
+def leader_within_30m(
+    dataset, split: str, ahead_m: float = 30.0, half_width_m: float = 1.75
+) -> np.ndarray:
+    """(N,) True where the last history frame's traffic channel has a vehicle in the target's
+    lane corridor (+-half_width_m) within `ahead_m` ahead: what SAPI could see of a leader."""
+    h, w = dataset.raster_hw
+    res = dataset.metres_per_px
+    rows = slice(max(0, int(round(h - ahead_m / res))), h)
+    cols = slice(int(round(w / 2 - half_width_m / res)), int(round(w / 2 + half_width_m / res)))
+    out = np.zeros(dataset.split_rows(split), bool)
+    for batch in make_loader(dataset, split, 512, shuffle=False):
+        traffic = batch["raster"][:, -1, 1, rows, cols].numpy()
+        out[batch["index"].numpy()] = traffic.reshape(len(traffic), -1).max(axis=1) > 0
+    return out
 
 
 def table_markdown(table: Mapping[str, Any]) -> str:
@@ -179,6 +213,8 @@ def table_markdown(table: Mapping[str, Any]) -> str:
             + " | ".join([row["title"]] + [_pm(row["subsets_ade_6s"].get(s, {})) for s in subsets])
             + " |"
         )
+    if table.get("reference"):
+        out += ["", *_reference_markdown(table["reference"])]
     movements = list(table["movement_sizes"])
     out += ["", "## 6 s ADE (m) by movement (seed-averaged)", ""]
     head = ["model"] + [f"{m} (n={table['movement_sizes'][m]})" for m in movements]
@@ -189,4 +225,12 @@ def table_markdown(table: Mapping[str, Any]) -> str:
     return "\n".join(out) + "\n"
 
 
-__all__ = ["MOVING_M", "REFERENCE", "build_table", "moving_mask", "subset_masks", "table_markdown"]
+__all__ = [
+    "MOVING_M",
+    "REFERENCE",
+    "build_table",
+    "leader_within_30m",
+    "moving_mask",
+    "subset_masks",
+    "table_markdown",
+]

@@ -1,0 +1,89 @@
+"""`sapi-sumo compare`: groups of runs (one per seed) on the same samples, paired.
+
+    sapi-sumo compare --data data/av2-miami --reference sapi \
+        --group 'sapi=runs/sapi-s*' --group 'sapi+augment=runs/aug-s*' --group cv=runs/cv
+
+Prints the 6 s ADE of each group (seed-averaged per sample) on all samples, moving targets
+and, on imported real data, moving targets whose LRA the map cut or never cut; then each
+group against the reference with a 95 % cluster-bootstrap interval over vehicles
+(report/seed_groups.py). `--out` also writes it all as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+from pathlib import Path
+
+HELP = "compare groups of runs (seeds) on one dataset split, paired, with bootstrap intervals"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", type=Path, required=True, help="dataset folder")
+    p.add_argument("--split", default="test", help="split to predict [test]")
+    p.add_argument(
+        "--group",
+        action="append",
+        required=True,
+        metavar="NAME=RUNS",
+        help="a group: a name and its run folders (comma-separated, globs allowed); repeatable",
+    )
+    p.add_argument("--reference", default=None, help="the group the others are compared with")
+    p.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples [2000]")
+    p.add_argument("--device", default="cpu", help="cpu | cuda[:n] | auto [cpu]")
+    p.add_argument("--out", type=Path, default=None, help="also write the comparison as JSON")
+
+
+def parse_groups(texts: list[str]) -> dict[str, list[Path]]:
+    """NAME=RUN[,RUN...] (globs expanded, sorted) -> run folders; ConfigError when malformed."""
+    from sapi_sumo.config import ConfigError
+
+    groups: dict[str, list[Path]] = {}
+    for text in texts:
+        name, sep, runs = text.partition("=")
+        if not sep or not name or not runs:
+            raise ConfigError(f"--group {text!r}: expected NAME=RUN[,RUN...]")
+        if name in groups:
+            raise ConfigError(f"--group {name}: named twice")
+        found: list[Path] = []
+        for pattern in runs.split(","):
+            matches = sorted(glob.glob(pattern)) if glob.has_magic(pattern) else [pattern]
+            found += [Path(m) for m in matches]
+        if not found:
+            raise ConfigError(f"--group {name}: {runs} matches no run folder")
+        groups[name] = found
+    return groups
+
+
+def run(args: argparse.Namespace) -> int:
+    from sapi_sumo.config import ConfigError
+    from sapi_sumo.data.manifest import open_dataset
+    from sapi_sumo.io import atomic_write_json
+    from sapi_sumo.learn.predict import predict_split
+    from sapi_sumo.report.seed_groups import compare_groups, comparison_markdown, subset_masks_of
+    from sapi_sumo.report.tables import json_safe
+
+    groups = parse_groups(args.group)
+    reference = args.reference or next(iter(groups))
+    if reference not in groups:
+        raise ConfigError(f"--reference {reference}: no such group ({', '.join(groups)})")
+    if args.n_boot < 1:
+        raise ConfigError(f"--n-boot: {args.n_boot} must be >= 1")
+    dataset = open_dataset(args.data)
+    preds = {
+        name: [predict_split(r, dataset, args.split, args.device) for r in runs]
+        for name, runs in groups.items()
+    }
+    subsets = subset_masks_of(preds[reference][0])
+    table = compare_groups(preds, reference=reference, subsets=subsets, n_boot=args.n_boot)
+    table.update(
+        data=str(args.data),
+        split=args.split,
+        runs={name: [str(r) for r in runs] for name, runs in groups.items()},
+    )
+    print(f"{args.data} ({args.split} split)\n")
+    print(comparison_markdown(table))
+    if args.out:
+        atomic_write_json(args.out, json_safe(table))
+        print(f"comparison: {args.out}")
+    return 0
