@@ -6,7 +6,9 @@
 Prints the 6 s ADE of each group (seed-averaged per sample) on all samples, moving targets
 and, on imported real data, moving targets whose LRA the map cut or never cut; then each
 group against the reference with a 95 % cluster-bootstrap interval over vehicles
-(report/seed_groups.py). `--out` also writes it all as JSON.
+(report/seed_groups.py). `--out` also writes it all as JSON. A group may name its own
+dataset, `NAME@DATA=RUNS`, for runs trained on another encoding of the same samples (the
+samples must be the same, in the same order: the comparison checks the sample ids).
 """
 
 from __future__ import annotations
@@ -25,8 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--group",
         action="append",
         required=True,
-        metavar="NAME=RUNS",
-        help="a group: a name and its run folders (comma-separated, globs allowed); repeatable",
+        metavar="NAME[@DATA]=RUNS",
+        help="a group: a name, its own dataset (default --data) and its run folders "
+        "(comma-separated, globs allowed); repeatable",
     )
     p.add_argument("--reference", default=None, help="the group the others are compared with")
     p.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples [2000]")
@@ -34,15 +37,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=None, help="also write the comparison as JSON")
 
 
-def parse_groups(texts: list[str]) -> dict[str, list[Path]]:
-    """NAME=RUN[,RUN...] (globs expanded, sorted) -> run folders; ConfigError when malformed."""
+def parse_groups(texts: list[str]) -> dict[str, tuple[Path | None, list[Path]]]:
+    """NAME[@DATA]=RUN[,RUN...] (globs expanded, sorted) -> (dataset or None, run folders);
+    ConfigError when malformed."""
     from sapi_sumo.config import ConfigError
 
-    groups: dict[str, list[Path]] = {}
+    groups: dict[str, tuple[Path | None, list[Path]]] = {}
     for text in texts:
-        name, sep, runs = text.partition("=")
-        if not sep or not name or not runs:
-            raise ConfigError(f"--group {text!r}: expected NAME=RUN[,RUN...]")
+        head, sep, runs = text.partition("=")
+        name, at, data = head.partition("@")
+        if not sep or not name or not runs or (at and not data):
+            raise ConfigError(f"--group {text!r}: expected NAME[@DATA]=RUN[,RUN...]")
         if name in groups:
             raise ConfigError(f"--group {name}: named twice")
         found: list[Path] = []
@@ -51,7 +56,7 @@ def parse_groups(texts: list[str]) -> dict[str, list[Path]]:
             found += [Path(m) for m in matches]
         if not found:
             raise ConfigError(f"--group {name}: {runs} matches no run folder")
-        groups[name] = found
+        groups[name] = (Path(data) if data else None, found)
     return groups
 
 
@@ -69,17 +74,18 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--reference {reference}: no such group ({', '.join(groups)})")
     if args.n_boot < 1:
         raise ConfigError(f"--n-boot: {args.n_boot} must be >= 1")
-    dataset = open_dataset(args.data)
+    datasets = {path: open_dataset(path) for path in {d or args.data for d, _ in groups.values()}}
     preds = {
-        name: [predict_split(r, dataset, args.split, args.device) for r in runs]
-        for name, runs in groups.items()
+        name: [predict_split(r, datasets[data or args.data], args.split, args.device) for r in runs]
+        for name, (data, runs) in groups.items()
     }
     subsets = subset_masks_of(preds[reference][0])
     table = compare_groups(preds, reference=reference, subsets=subsets, n_boot=args.n_boot)
     table.update(
         data=str(args.data),
         split=args.split,
-        runs={name: [str(r) for r in runs] for name, runs in groups.items()},
+        runs={name: [str(r) for r in runs] for name, (_, runs) in groups.items()},
+        group_data={name: str(data or args.data) for name, (data, _) in groups.items()},
     )
     print(f"{args.data} ({args.split} split)\n")
     print(comparison_markdown(table))
