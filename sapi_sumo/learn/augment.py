@@ -33,6 +33,8 @@ import math
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 
+import cv2
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -147,38 +149,38 @@ def _pixel_grid(h: int, w: int, res: float) -> tuple[torch.Tensor, torch.Tensor]
 
 
 def _cut_lra(raster, history, rows, config: AugmentConfig, res: float, gen) -> None:
-    if not rows.any():
-        return
     b, m, c, h, w = raster.shape
     cut = torch.empty(b).uniform_(config.lra_cut_min_m, config.lra_cut_max_m, generator=gen)
-    driven = (history - history[:, -1:]).norm(dim=-1)  # (B, m) from step t to the last
-    ahead = cut[:, None] + driven  # (B, m) metres ahead of the target in frame t
+    idx = rows.nonzero()[:, 0]
+    if not len(idx):
+        return
+    driven = (history[idx] - history[idx, -1:]).norm(dim=-1)  # (n, m) from step t to the last
+    ahead = cut[idx, None] + driven  # (n, m) metres ahead of the target in frame t
     _, y = _pixel_grid(h, w, res)
-    beyond = y[None, None] > ahead[:, :, None, None]  # (B, m, H, W)
-    beyond &= rows[:, None, None, None]
+    keep = (y[:, 0] <= ahead[..., None]).to(torch.uint8)  # (n, m, H): rows kept
     for channel in (0, 2) if c == 3 else (0,):
-        raster[:, :, channel][beyond] = 0
+        raster[idx, :, channel] = raster[idx, :, channel] * keep[..., None]
 
 
 def _jitter(raster, history, future, rows, config: AugmentConfig, res: float, gen):
-    if not rows.any():
-        return raster, history, future
     b, m, c, h, w = raster.shape
     noise = torch.randn(b, m, 2, generator=gen) * config.jitter_xy_m
+    angle = torch.randn(b, m, generator=gen) * config.jitter_heading_rad
+    idx = rows.nonzero()[:, 0]
+    if not len(idx):
+        return raster, history, future
     noise[:, -1] = 0  # the last position is the frame's origin
-    history = torch.where(rows[:, None, None], history + noise, history)
-    angle = torch.randn(b, m, generator=gen) * config.jitter_heading_rad * rows[:, None]
-    history, future = _rotate(history, angle[:, -1]), _rotate(future, angle[:, -1])
-    # each frame turns about its target (bottom middle), nearest pixel: values stay exact
-    x, y = _pixel_grid(h, w, res)
-    cos, sin = torch.cos(angle)[..., None, None], torch.sin(angle)[..., None, None]
-    src_x, src_y = cos * x + sin * y, -sin * x + cos * y  # (B, m, H, W): rotate by -angle
-    grid = torch.stack([src_x / (w / 2 * res), 1 - 2 * src_y / (h * res)], -1)  # [-1, 1]
-    frames = raster.reshape(b * m, c, h, w).float()
-    turned = F.grid_sample(
-        frames, grid.reshape(b * m, h, w, 2), mode="nearest", align_corners=False
-    )
-    return turned.round().to(torch.uint8).reshape(b, m, c, h, w), history, future
+    history[idx] = _rotate(history[idx] + noise[idx], angle[idx, -1])
+    future[idx] = _rotate(future[idx], angle[idx, -1])
+    if config.jitter_heading_rad > 0:  # each frame turns about its target (bottom middle)
+        frames = np.ascontiguousarray(raster[idx].numpy().transpose(0, 1, 3, 4, 2))  # HWC
+        centre = (w / 2 - 0.5, h - 0.5)  # cv2 puts pixel centres on integers
+        for (i, t), degrees in np.ndenumerate(np.degrees(angle[idx].numpy())):
+            turn = cv2.getRotationMatrix2D(centre, float(degrees), 1.0)  # counter-clockwise
+            out = cv2.warpAffine(frames[i, t], turn, (w, h), flags=cv2.INTER_NEAREST)
+            frames[i, t] = out.reshape(h, w, c)  # nearest pixel: the drawn values are kept
+        raster[idx] = torch.from_numpy(frames.transpose(0, 1, 4, 2, 3).copy())
+    return raster, history, future
 
 
 def _rotate(xy: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
@@ -190,34 +192,39 @@ def _rotate(xy: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
 
 
 def _box_size(raster, rows, sigma: float, gen) -> None:
-    if not rows.any():
-        return
     b = len(raster)
-    traffic = raster[:, :, 1].float()  # (B, m, H, W)
-    # value = 255 (1 - exp(-1 / (a + 1))), a = 0.01 s v^2: scale a (the size) by k
-    k = torch.exp(torch.randn(b, generator=gen) * sigma)[:, None, None, None]
-    frac = (traffic / 255).clamp(max=1 - 1e-6)
-    a = (-1 / torch.log1p(-frac.clamp(min=1e-6)) - 1).clamp(min=0)
-    scaled = 255 * (1 - torch.exp(-1 / (k * a + 1)))
-    scaled = torch.where(traffic > 0, scaled.round().clamp(1, 255), traffic)
+    k = torch.exp(torch.randn(b, generator=gen) * sigma)
     grow = torch.rand(b, generator=gen) < 0.5
     along = torch.rand(b, generator=gen) < 0.5
-    kernels = {True: (3, 1), False: (1, 3)}  # (rows, cols): along the heading, or across
-    for key, kernel in kernels.items():
-        pick = rows & grow & (along == key)
-        if pick.any():
-            flat = scaled[pick].flatten(0, 1)[:, None]
+    idx = rows.nonzero()[:, 0]
+    if not len(idx):
+        return
+    # value = 255 (1 - exp(-1 / (a + 1))), a = 0.01 s v^2: a per-sample table of the values
+    # every pixel value 1..255 takes when the size s (so a) is scaled by k; 0 stays 0
+    frac = (torch.arange(256, dtype=torch.float64) / 255).clamp(1e-9, 1 - 1e-9)
+    a = (-1 / torch.log1p(-frac) - 1).clamp(min=0)  # (256,)
+    table = (255 * (1 - torch.exp(-1 / (k[idx, None].double() * a + 1)))).round().clamp(1, 255)
+    table[:, 0] = 0
+    traffic = raster[idx, :, 1]  # (n, m, H, W)
+    scaled = torch.gather(table.to(torch.uint8), 1, traffic.reshape(len(idx), -1).long())
+    scaled = scaled.reshape(traffic.shape)
+    for key, kernel in {True: (3, 1), False: (1, 3)}.items():  # along the heading, or across
+        pick = (grow[idx] & (along[idx] == key)).nonzero()[:, 0]
+        if len(pick):
+            flat = scaled[pick].flatten(0, 1)[:, None].float()
             pad = (kernel[1] // 2, kernel[1] // 2, kernel[0] // 2, kernel[0] // 2)
             grown = F.max_pool2d(F.pad(flat, pad), kernel, stride=1)[:, 0]
-            scaled[pick] = grown.reshape(scaled[pick].shape)
-    raster[:, :, 1] = torch.where(rows[:, None, None, None], scaled, traffic).to(torch.uint8)
+            scaled[pick] = grown.to(torch.uint8).reshape(scaled[pick].shape)
+    raster[idx, :, 1] = scaled
 
 
 def _drop_parked(raster, rows) -> None:
-    if not rows.any():
+    idx = rows.nonzero()[:, 0]
+    if not len(idx):
         return
-    parked = (raster[:, :, 1] == PARKED_VALUE) & (raster[:, :, 0] == 0)
-    raster[:, :, 1][parked & rows[:, None, None, None]] = 0
+    traffic = raster[idx, :, 1]
+    parked = (traffic == PARKED_VALUE) & (raster[idx, :, 0] == 0)
+    raster[idx, :, 1] = traffic.masked_fill(parked, 0)
 
 
 def _headings(history: torch.Tensor) -> torch.Tensor:
@@ -232,43 +239,44 @@ def _headings(history: torch.Tensor) -> torch.Tensor:
 
 
 def _add_parked(raster, history, rows, config: AugmentConfig, res: float, gen) -> None:
-    if not rows.any():
+    idx = rows.nonzero()[:, 0]
+    if not len(idx):
         return
-    b, m, c, h, w = raster.shape
+    sub, m, _, h, w = raster[idx].shape
+    traffic = raster[idx, :, 1].numpy()  # (n, m, H, W), a copy of the chosen samples'
     x, y = _pixel_grid(h, w, res)
     # curbside of the last frame: within 3 px of the LRA, not on it, free of traffic
-    lra = raster[:, -1, 0:1].float()
+    lra = raster[idx, -1, 0:1].float()
     near = F.max_pool2d(lra, 7, stride=1, padding=3)[:, 0] > 0
-    free = near & (raster[:, -1, 0] == 0) & (raster[:, -1, 1] == 0)  # (B, H, W)
-    heading = _headings(history)
-    length, width = PARKED_SIZE_M
+    free = near & (raster[idx, -1, 0] == 0) & (raster[idx, -1, 1] == 0)  # (n, H, W)
+    turn = (math.pi / 2 - _headings(history[idx])).numpy()  # (n, m): frame t from the last
+    hist = history[idx].numpy()
+    half = np.array(PARKED_SIZE_M) / 2 - 0.5 * res  # inset half a pixel, as the rasteriser
+    corners = np.array([[-1, 1], [1, 1], [1, -1], [-1, -1]]) * half[::-1]  # (4, 2) x, y
     for k in range(config.add_parked_max):
-        weights = free.flatten(1).float() * rows[:, None]
+        weights = free.flatten(1).float()
         has = weights.sum(1) > 0
-        if not has.any():
-            return
         weights[~has] = 1
-        pick = torch.multinomial(weights, 1, generator=gen)[:, 0]  # (B,)
+        pick = torch.multinomial(weights, 1, generator=gen)[:, 0]  # (n,)
         # the first car always, each further one with probability 1/2
-        take = has & (torch.rand(b, generator=gen) < (1.0 if k == 0 else 0.5))
-        cx, cy = x.flatten()[pick], y.flatten()[pick]  # (B,) last-frame metres
-        # the box in frame t: world-fixed, seen from the target's pose at step t
-        rel = torch.stack([cx, cy], -1)[:, None] - history  # (B, m, 2)
-        turn = math.pi / 2 - heading  # (B, m): frame t's rotation from the last frame
-        local = _rotate(rel.reshape(b * m, 1, 2), turn.reshape(-1)).reshape(b, m, 2)
-        du = x[None, None] - local[..., 0, None, None]  # (B, m, H, W), the box along y
-        dv = y[None, None] - local[..., 1, None, None]
-        rel_turn = (turn - turn[:, -1:])[..., None, None]  # box heading in frame t
-        along = torch.cos(rel_turn) * dv - torch.sin(rel_turn) * du
-        across = torch.sin(rel_turn) * dv + torch.cos(rel_turn) * du
-        inside = (along.abs() <= length / 2) & (across.abs() <= width / 2)
-        inside &= take[:, None, None, None]
-        traffic = raster[:, :, 1]
-        traffic[inside] = torch.maximum(
-            traffic[inside], torch.tensor(PARKED_VALUE, dtype=torch.uint8)
-        )
-        covered = F.max_pool2d(inside[:, -1:].float(), 5, stride=1, padding=2)[:, 0] > 0
-        free &= ~covered
+        take = has & (torch.rand(sub, generator=gen) < (1.0 if k == 0 else 0.5))
+        centre = np.stack([x.flatten()[pick].numpy(), y.flatten()[pick].numpy()], -1)  # (n, 2)
+        # fixed in the world: in frame t, where the target's pose at step t sees it
+        rel = corners[None, None] + (centre[:, None] - hist)[:, :, None]  # (n, m, 4, 2) m
+        cos, sin = np.cos(turn)[..., None], np.sin(turn)[..., None]
+        px = (cos * rel[..., 0] - sin * rel[..., 1]) / res + w / 2
+        py = h - (sin * rel[..., 0] + cos * rel[..., 1]) / res
+        fixed = np.rint((np.stack([px, py], -1) - 0.5) * 16).astype(np.int32)  # as raster.py
+        mask = np.zeros((h, w), np.uint8)
+        for i in take.nonzero()[:, 0].tolist():
+            for t in range(m):
+                mask[:] = 0
+                cv2.fillConvexPoly(mask, fixed[i, t], PARKED_VALUE, cv2.LINE_8, 4)
+                np.maximum(traffic[i, t], mask, out=traffic[i, t])
+            cols = int(pick[i]) % w
+            rows_ = int(pick[i]) // w
+            free[i, max(0, rows_ - 4) : rows_ + 5, max(0, cols - 3) : cols + 4] = False
+    raster[idx, :, 1] = torch.from_numpy(traffic)
 
 
 __all__ = ["AUGMENTATIONS", "PARKED_VALUE", "AugmentConfig", "augment_batch", "augmented"]
