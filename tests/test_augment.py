@@ -83,6 +83,23 @@ def test_position_jitter_keeps_the_origin_and_heading_jitter_turns_everything_to
     assert bool((turned["raster"][:, -1, 0, -1, 20:28] > 0).any(dim=-1).all())
 
 
+def test_a_turned_frame_moves_its_pixels_as_the_trajectories_turn():
+    batch = _batch(8)
+    batch["raster"][:] = 0
+    batch["raster"][:, :, 1, H - 25, W // 2] = 90  # one pixel 30 m ahead (centre 29.4 m)
+    out = _run(AugmentConfig(jitter=1, jitter_xy_m=0.0, jitter_heading_rad=0.3), batch)
+    end = out["future"][:, -1]  # (0, 30 m) turned by the last frame's angle
+    angle = torch.atan2(-end[:, 0], end[:, 1])  # counter-clockwise from forward
+    for i in range(8):
+        rows, cols = (out["raster"][i, -1, 1] == 90).nonzero(as_tuple=True)
+        assert len(rows) == 1
+        x = (float(cols[0]) + 0.5 - W / 2) * RES
+        y = (H - float(rows[0]) - 0.5) * RES
+        a = float(angle[i])
+        want = (-(H - (H - 25) - 0.5) * RES * math.sin(a), (25 - 0.5) * RES * math.cos(a))
+        assert abs(x - want[0]) <= RES and abs(y - want[1]) <= RES
+
+
 def test_box_size_changes_values_as_a_size_change_would_and_may_grow_boxes():
     out = _run(AugmentConfig(box_size=1, box_size_sigma=0.5), _batch(16))
     traffic = out["raster"][:, :, 1]
