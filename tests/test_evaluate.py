@@ -55,12 +55,13 @@ def test_table_equals_recomputation_from_saved_predictions(report):
         if k == 1:  # single-mode models: the K = 1 columns repeat the paper's
             assert multi["min_ade_k"] == pytest.approx(again["ade_6s"])
             assert multi["brier_min_fde_k"] == pytest.approx(again["fde_6s"])
-        mm_row = [ln for ln in markdown.splitlines() if f"`{entry['label']}`" in ln][1]
+        table_rows = [ln for ln in markdown.splitlines() if ln.startswith("|")]  # no warnings
+        mm_row = [ln for ln in table_rows if f"`{entry['label']}`" in ln][1]
         assert f"| {k} | {multi['min_ade_k']:.2f} | {multi['min_fde_k']:.2f} |" in mm_row
         assert entry["per_step_error_m"] == pytest.approx(
             per_step_errors(saved["pred"], saved["gt"]).tolist()
         )
-        row = next(line for line in markdown.splitlines() if f"`{entry['label']}`" in line)
+        row = next(ln for ln in table_rows if f"`{entry['label']}`" in ln)
         assert f"{again['ade_6s']:.2f}" in row and f"{again['fde_4s']:.2f}" in row
         for grouping, groups in entry["breakdown"].items():
             assert sum(g["count"] for g in groups.values()) == again["count"], grouping
