@@ -6,8 +6,8 @@ For the profile's dataset (built if missing), every registered model (or the nam
 2. one run per seed at that lr, trained until early stopping (`patience`) or `epochs`;
 3. every seed's run evaluated on the test split, predictions saved;
 4. rows trained elsewhere (`[table.extra.<label>]`: a model trained on another profile's
-   dataset, e.g. SAPI on `diverse`), three seeds at the lr the table chose for that model,
-   predicted on this profile's test split like every other row;
+   dataset, e.g. SAPI on `diverse`), every seed at the lr and budget the table gave that
+   model, predicted on this profile's test split like every other row;
 5. with `[table] reference_data` (an `import-av2` dataset, imported from `reference_av2` when
    missing), every row's seeds zero-shot on its test split: 6 s ADE on moving targets, paired
    against SAPI and against constant velocity (report/seed_groups.py);
@@ -254,12 +254,14 @@ def _extra_runs(args, config: TableConfig, dataset, root: Path, label: str, row:
     xargs = argparse.Namespace(**{**vars(args), "profile": row["profile"], "data": data})
     xargs.overrides = overrides
     model = row["model"]
-    lr = row.get("lr") or costs.get(model, {}).get("lr") or config.budget(model)["lrs"][0]
+    budget = config.budget(model)  # the model's own budget in this table
+    lr = row.get("lr") or costs.get(model, {}).get("lr") or budget["lrs"][0]
     preds, seconds, seen, commands = [], [], [], []
     for seed in config.seeds:
         run_dir = root / label / f"seed{seed}"
         summary, command = _train(xargs, profile, config, model, run_dir, lr=lr, seed=seed,
-                                  epochs=config.epochs, patience=config.patience, max_batches=0)  # fmt: skip
+                                  epochs=budget["epochs"], patience=config.patience,
+                                  max_batches=budget["max_train_batches_per_epoch"])  # fmt: skip
         seconds.append(_run_seconds(run_dir))
         seen.append(summary["step"] * _batch_size(profile, model))
         commands.append(command)

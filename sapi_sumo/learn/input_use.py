@@ -37,6 +37,7 @@ from sapi_sumo.data.manifest import DatasetInfo
 from sapi_sumo.data.stream import make_loader
 from sapi_sumo.io import atomic_write_json, read_json
 from sapi_sumo.learn.checkpoint import model_from_checkpoint
+from sapi_sumo.models.base import TrajectoryModel
 from sapi_sumo.models.multimodal import most_probable
 
 log = logging.getLogger(__name__)
@@ -55,7 +56,8 @@ def _dead_unit_probe(model: nn.Module, alive: dict[str, torch.Tensor]) -> Iterat
     SAPI's CPU path folds its Conv3d into a functional 2-D convolution that no hook sees; the
     probe runs the module as is (the same function) while it is open.
     """
-    names = model.relu_layers() if hasattr(model, "relu_layers") else ()
+    relu_layers = getattr(model, "relu_layers", None)
+    names: tuple[str, ...] = tuple(relu_layers()) if callable(relu_layers) else ()
 
     def hook(name: str):
         def record(_module: nn.Module, _inputs: Any, output: torch.Tensor) -> None:
@@ -66,19 +68,20 @@ def _dead_unit_probe(model: nn.Module, alive: dict[str, torch.Tensor]) -> Iterat
         return record
 
     handles = [getattr(model, n).register_forward_hook(hook(n)) for n in names]
-    own = "fold_conv3d" in vars(model)
+    folds = hasattr(model, "fold_conv3d")
+    own = "fold_conv3d" in vars(model)  # set on this model, not the class default
     previous = getattr(model, "fold_conv3d", None)
-    if hasattr(model, "fold_conv3d"):
-        model.fold_conv3d = False
+    if folds:
+        setattr(model, "fold_conv3d", False)  # noqa: B010 (a SAPI attribute, not nn.Module's)
     try:
         yield
     finally:
         for handle in handles:
             handle.remove()
         if own:
-            model.fold_conv3d = previous
-        elif hasattr(model, "fold_conv3d"):
-            del model.fold_conv3d
+            setattr(model, "fold_conv3d", previous)  # noqa: B010
+        elif folds:
+            delattr(model, "fold_conv3d")
 
 
 def _zeroed(raster: torch.Tensor, history: torch.Tensor, name: str, channels: tuple[str, ...]):
@@ -93,7 +96,7 @@ def _zeroed(raster: torch.Tensor, history: torch.Tensor, name: str, channels: tu
 
 @torch.no_grad()
 def input_use(
-    model: nn.Module,
+    model: TrajectoryModel,
     batches: Iterable[Mapping[str, torch.Tensor]],
     device: torch.device,
     max_samples: int = MAX_SAMPLES,

@@ -224,20 +224,20 @@ class SAPI(TrajectoryModel):
                 nn.init.kaiming_normal_(layer.weight, nonlinearity="relu")
             if layer.bias is not None:
                 nn.init.zeros_(layer.bias)
-        hidden = self.lstm.hidden_size
-        nn.init.normal_(self.lstm.weight_ih_l0, std=self.lstm.input_size**-0.5)
-        with torch.no_grad():
-            for gate in range(4):  # input, forget, cell, output gate blocks
-                nn.init.orthogonal_(self.lstm.weight_hh_l0[gate * hidden : (gate + 1) * hidden])
-            self.lstm.bias_ih_l0.zero_()
-            self.lstm.bias_hh_l0.zero_()
-            self.lstm.bias_ih_l0[hidden : 2 * hidden] = 1.0  # forget gate: remember at first
-            width = self.gru.hidden_size  # the decoder's GRU: the same, without a forget gate
-            nn.init.normal_(self.gru.weight_ih_l0, std=self.gru.input_size**-0.5)
-            for gate in range(3):  # reset, update, new
-                nn.init.orthogonal_(self.gru.weight_hh_l0[gate * width : (gate + 1) * width])
-            self.gru.bias_ih_l0.zero_()
-            self.gru.bias_hh_l0.zero_()
+        # the LSTM (gates i, f, g, o) and the decoder's GRU (r, z, n): inputs at unit scale,
+        # each gate's recurrent block orthogonal, zero biases but the LSTM's forget gate
+        for rnn, gates in ((self.lstm, 4), (self.gru, 3)):
+            width = rnn.hidden_size
+            for pname, param in rnn.named_parameters():
+                if pname.startswith("weight_ih"):
+                    nn.init.normal_(param, std=rnn.input_size**-0.5)
+                elif pname.startswith("weight_hh"):
+                    for gate in range(gates):
+                        nn.init.orthogonal_(param.data[gate * width : (gate + 1) * width])
+                else:
+                    nn.init.zeros_(param)
+        forget = dict(self.lstm.named_parameters())["bias_ih_l0"]
+        forget.data[self.lstm.hidden_size : 2 * self.lstm.hidden_size] = 1.0  # remember at first
 
     # None: fold the Conv3d into a 2-D convolution on CPU (faster), use it as is elsewhere.
     # Exporters (ONNX) set False: a computed weight is no constant for them.
