@@ -50,6 +50,7 @@ COMMANDS = {
     "realism": "realism",
     "calibrate": "calibrate",
     "table": "table",
+    "compare": "compare",
     "export": "export",
     "export-av2": "export_av2",
     "import-av2": "import_av2",

@@ -11,6 +11,7 @@ from sapi_sumo.config import ConfigError, FieldError, dataclass_from_table, requ
 from sapi_sumo.data.schema import SPLITS, RasterShape
 from sapi_sumo.horizon import FUTURE_STEPS, HISTORY_STEPS, STEP_S, WINDOW_STEPS
 from sapi_sumo.scene.lra import LRA_MODES
+from sapi_sumo.scene.traffic_marks import TRAFFIC_ENCODINGS
 from sapi_sumo.sumo.behaviour_file import load_behaviour
 
 
@@ -58,9 +59,18 @@ class DatasetConfig:
     # a TOML path) for every run; "" = each scenario's or family's own (sumo_default unless
     # it names one). sumo_default keeps the bytes of datasets made before presets existed.
     behaviour: str = ""
+    # Traffic channel: "paper" (today's bytes) or "heading_mark", a 255 nose on every box that
+    # shows the way it faces (scene/traffic_marks.py, docs/model-inputs.md)
+    traffic_encoding: str = "paper"
 
     def __post_init__(self) -> None:
         require(self.lra in LRA_MODES, "lra", self.lra, f"must be one of {list(LRA_MODES)}")
+        require(
+            self.traffic_encoding in TRAFFIC_ENCODINGS,
+            "traffic_encoding",
+            self.traffic_encoding,
+            f"must be one of {list(TRAFFIC_ENCODINGS)}",
+        )
         if self.behaviour:
             try:
                 load_behaviour(self.behaviour)

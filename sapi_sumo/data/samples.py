@@ -168,7 +168,7 @@ def render_frames(samples: RunSamples) -> tuple[np.ndarray, np.ndarray]:
         return frames, frame_of[samples.history_rows]
     raster_cfg = RasterConfig(
         height_px=cfg.height_px, width_px=cfg.width_px, metres_per_px=cfg.metres_per_px,
-        d_m=cfg.d_m, lra=cfg.lra,
+        d_m=cfg.d_m, lra=cfg.lra, traffic_encoding=cfg.traffic_encoding,
     )  # fmt: skip
     rasteriser = _rasteriser(samples.graph, raster_cfg)
     time_s = cols["time_s"]

@@ -31,10 +31,12 @@ from torch import nn
 from sapi_sumo.data.manifest import DatasetInfo
 from sapi_sumo.io import claim_folder
 from sapi_sumo.learn.allocator import keep_freed_memory
+from sapi_sumo.learn.augment import augmented
 from sapi_sumo.learn.checkpoint import capture_rng, load_checkpoint, restore_rng, save_checkpoint
 from sapi_sumo.learn.cpu_speed import autocast_for, use_channels_last
 from sapi_sumo.learn.device import resolve_device, seed_everything, to_device
 from sapi_sumo.learn.distributed import ONE_PROCESS, Ranks
+from sapi_sumo.learn.input_use import check_finished_run
 from sapi_sumo.learn.loss import model_loss
 from sapi_sumo.learn.optim import make_optimizer
 from sapi_sumo.learn.run_folder import (
@@ -105,7 +107,8 @@ def train(
     Returns:
         Summary: run_dir, model, epochs_done, step, best_epoch, best_val_ade_6s, finished,
         skipped (the same finished run was already there), train_samples_per_s (this call's
-        training steps; NaN when it trained none). The same on every rank under torchrun.
+        training steps; NaN when it trained none), input_use (a finished run's check on the
+        validation split, learn/input_use.py). The same on every rank under torchrun.
     """
     run_dir = Path(run_dir)
     datasets = open_datasets(data_dir, config)
@@ -136,15 +139,18 @@ def train(
             mode = ranks.from_main(open_run)
             if mode == "finished":
                 log.info("%s: already trained with this config; kept", run_dir)
-                return ranks.from_main(lambda: _finished_summary(run_dir, model_name))
+                done = ranks.from_main(lambda: _finished_summary(run_dir, model_name))
+                return ranks.from_main(lambda: check_finished_run(done, dataset, device, config))
             if not model.requires_training:
-                return ranks.from_main(
+                summary = ranks.from_main(
                     lambda: _write_untrained_run(datasets, run_dir, model, config, device, resolved)
                 )
-            return _fit(
-                datasets, run_dir, model, config, device, resolved, mode == "resume",
-                stop_after_epoch, ranks,
-            )  # fmt: skip
+            else:
+                summary = _fit(
+                    datasets, run_dir, model, config, device, resolved, mode == "resume",
+                    stop_after_epoch, ranks,
+                )  # fmt: skip
+            return ranks.from_main(lambda: check_finished_run(summary, dataset, device, config))
     finally:
         torch.set_num_threads(threads)  # the caller's setting, whatever this run used
 
@@ -192,7 +198,9 @@ def _fit(
         stream.set_epoch(epoch)
         started = time.perf_counter()
         count = min(batches, stream.steps_per_epoch())
-        bar = progress(ranks.lockstep(loader, count), f"epoch {epoch}/{config.epochs}",
+        batches_in = augmented(loader, config.augment, metres_per_px=datasets[0].metres_per_px,
+                               seed=config.seed + 7919 * ranks.rank, first_step=state.step)  # fmt: skip
+        bar = progress(ranks.lockstep(batches_in, count), f"epoch {epoch}/{config.epochs}",
                        total=count, unit="batch", leave=False)  # fmt: skip
         state.step, train_loss, lr = train_epoch(
             net, bar, optimizer, scaler, config, step=state.step, total_steps=total_steps,
