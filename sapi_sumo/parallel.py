@@ -20,7 +20,10 @@ by `ray_address` or RAY_ADDRESS, else on a local Ray instance started for this c
 down after it. Ray workers are reused between tasks, as the pool's are (every task starts
 and closes its own simulation; a fresh process per task would cost about 0.7 s each). A task
 may run on another machine: its result, not a file, is what comes back. Ctrl-C or SIGTERM
-cancels every running task (force), shuts Ray down and re-raises.
+stops every running task and re-raises: on a cluster by cancelling them (force); on the local
+instance this module started by shutting it down, which ends its workers (a forced cancel
+racing a task's reply can abort Ray's core worker, "Tried to complete task that was not
+pending", and the process would exit 1 instead of 130/143).
 """
 
 from __future__ import annotations
@@ -300,7 +303,7 @@ def _run_on_ray(
             raise Terminated("terminated (SIGTERM)") from None
         raise
     finally:
-        for ref in running:
+        for ref in running if not _LOCAL_RAY else ():  # a local Ray ends with its shutdown
             try:
                 ray.cancel(ref, force=True)
             except Exception:  # noqa: BLE001 - a task that ended meanwhile; shutdown follows
@@ -334,6 +337,9 @@ def ray_session(workers: int | None, address: str | None = None) -> Iterator[Non
             shutil.rmtree(scratch, ignore_errors=True)
 
 
+_LOCAL_RAY = False  # whether the Ray instance this process runs on is a local one it started
+
+
 def _start_ray(ray: ModuleType, address: str | None, workers: int | None) -> tuple[bool, str]:
     """Join the cluster at `address` (or RAY_ADDRESS), else start a local instance with
     `workers` CPUs (default all cores) whose session files live in a short-lived folder.
@@ -362,6 +368,8 @@ def _start_ray(ray: ModuleType, address: str | None, workers: int | None) -> tup
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
         where = f"--ray-address {address}" if address else "--backend ray"
         raise ConfigError(f"{where}: cannot start or join a Ray cluster ({first})") from None
+    global _LOCAL_RAY
+    _LOCAL_RAY = not address
     cpus = int(ray.cluster_resources().get("CPU", 0))
     log.info("Ray: %s with %d CPUs", f"cluster {address}" if address else "local", cpus)
     return True, scratch

@@ -24,7 +24,7 @@ error at the end of training. Written by `train` as RUN/input_use.json (validati
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -205,13 +205,21 @@ def run_input_use(
 
 
 def check_finished_run(
-    summary: dict[str, Any], dataset: DatasetInfo, device: torch.device, config: Any
+    summary: dict[str, Any],
+    datasets: DatasetInfo | Sequence[DatasetInfo],
+    device: torch.device,
+    config: Any,
 ) -> dict[str, Any]:
     """End of `train`: a finished run's check on validation, written to RUN/input_use.json
     once and added to the summary as "input_use"; with `config.fail_on_unused_inputs` (the
-    TrainConfig) an unused input raises ConfigError naming the file."""
+    TrainConfig) an unused input raises ConfigError naming the file. With several --data,
+    the first that has a validation split is checked (an imported real log may have only
+    `train`); a run none of whose datasets has one is not checked."""
     run_dir = Path(summary["run_dir"])
-    if not summary["finished"]:
+    if isinstance(datasets, DatasetInfo):
+        datasets = [datasets]
+    dataset = next((d for d in datasets if "val" in d.shards and d.split_rows("val")), None)
+    if not summary["finished"] or dataset is None:
         return summary
     use = read_input_use(run_dir) or run_input_use(run_dir, dataset, "val", device, write=True)
     if use["unused"] and config.fail_on_unused_inputs:

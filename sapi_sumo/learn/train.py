@@ -140,7 +140,7 @@ def train(
             if mode == "finished":
                 log.info("%s: already trained with this config; kept", run_dir)
                 done = ranks.from_main(lambda: _finished_summary(run_dir, model_name))
-                return ranks.from_main(lambda: check_finished_run(done, dataset, device, config))
+                return ranks.from_main(lambda: check_finished_run(done, datasets, device, config))
             if not model.requires_training:
                 summary = ranks.from_main(
                     lambda: _write_untrained_run(datasets, run_dir, model, config, device, resolved)
@@ -150,7 +150,7 @@ def train(
                     datasets, run_dir, model, config, device, resolved, mode == "resume",
                     stop_after_epoch, ranks,
                 )  # fmt: skip
-            return ranks.from_main(lambda: check_finished_run(summary, dataset, device, config))
+            return ranks.from_main(lambda: check_finished_run(summary, datasets, device, config))
     finally:
         torch.set_num_threads(threads)  # the caller's setting, whatever this run used
 
