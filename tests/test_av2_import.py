@@ -92,6 +92,8 @@ def test_an_import_exports_again_and_keeps_its_samples(imported, tmp_path):
     assert cli(["export-av2", "--data", str(imported["miami"]), "--out", str(out)]) == 0
     summary = json.loads((out / "export.json").read_text())
     assert summary["scenarios"]["train"] > 0  # the windows with 4.9 s before their time
+    (archive,) = (MIAMI_DIR / "map").glob("log_map_archive_*.json")
+    assert [p.name for p in out.glob("lane_ids_*")] == [f"lane_ids_{archive.name}"]
     before = sha256_of(next((imported["miami"] / "train").glob("*.parquet")))
     assert cli(["import-av2", "--av2", str(MIAMI_DIR), "--data", str(imported["miami"]),
                 "--split", "train", "--profile", "tiny"]) == 0  # fmt: skip

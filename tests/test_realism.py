@@ -180,6 +180,11 @@ def test_the_command_writes_the_report_and_refuses_bad_input(tiny_dataset, tmp_p
     named = ["realism", "--data", str(tracks / "t_priority-*"), "--reference", "miami"]
     assert main([*named, "--report", str(tmp_path / "vs-miami")]) == 0  # the shipped AV2 log
     assert "realism against miami at 0.4 s" in capsys.readouterr().out
+    checkout = tmp_path / "checkout"  # `clean` knows a realism report as this tool's
+    (checkout / "reports").mkdir(parents=True)
+    out.rename(checkout / "reports" / "realism")
+    assert main(["clean", "--root", str(checkout)]) == 0
+    assert not (checkout / "reports").exists()
 
 
 def test_eval_with_a_reference_adds_the_realism_section(runs, tiny_dataset, tmp_path):

@@ -38,6 +38,7 @@ def _kinds() -> list[FolderKind]:
     from sapi_sumo.data.export_av2 import AV2_FOLDER
     from sapi_sumo.learn.run_folder import RUN_FOLDER
     from sapi_sumo.report.build import REPORT_FOLDER
+    from sapi_sumo.report.realism_report import REALISM_FOLDER
     from sapi_sumo.sumo.family_net import NETWORKS_FOLDER
     from sapi_sumo.sumo.runner import TRACKS_FOLDER
 
@@ -45,6 +46,7 @@ def _kinds() -> list[FolderKind]:
         DATASET_FOLDER,
         RUN_FOLDER,
         REPORT_FOLDER,
+        REALISM_FOLDER,
         TRACKS_FOLDER,
         FRAMES_FOLDER,
         NETWORKS_FOLDER,

@@ -336,7 +336,7 @@ def _write(
     finally:
         bar.close()
     for network, net_map in maps.items():
-        name = network_stem(network)
+        name = network_stem(network).removesuffix(".json")  # an imported AV2 map archive
         lane_ids = {str(v): k for k, v in sorted(net_map.lane_ids.items(), key=lambda kv: kv[1])}
         atomic_write_json(out / f"lane_ids_{name}.json", lane_ids)
     buffer = io.StringIO()

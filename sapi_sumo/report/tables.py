@@ -112,7 +112,7 @@ def _breakdown_table(models: Sequence[Mapping[str, Any]], grouping: str) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for entry in models:
         groups = entry["breakdown"][grouping]
-        cells = [entry["title"]] + [
+        cells = [f"{entry['title']} (`{entry['label']}`)"] + [  # two runs of one model differ
             _fmt(groups[lb]["ade_6s"]) if lb in groups else "-" for lb in labels
         ]
         lines.append("| " + " | ".join(cells) + " |")
