@@ -231,6 +231,9 @@ def build_dataset(
                 f"{root}: {kept} of {len(tasks)} shards finished and kept; "
                 "run the same command again to finish"
             ) from exc
+        except BaseException:  # a worker's error (a full disk): the pool stopped the others
+            claim.remove_temp_files()  # mid-write; what they had half written goes too
+            raise
         finally:
             if bar is not None:
                 bar.close()
