@@ -309,7 +309,7 @@ def _run_on_ray(
             except Exception:  # noqa: BLE001 - a task that ended meanwhile; shutdown follows
                 pass
         if started:
-            ray.shutdown()
+            _shutdown(ray)
         if main_thread:
             for signum, handler in handlers.items():
                 signal.signal(signum, handler)
@@ -329,7 +329,7 @@ def ray_session(workers: int | None, address: str | None = None) -> Iterator[Non
         yield
     finally:
         if started:
-            ray.shutdown()
+            _shutdown(ray)
         if threading.current_thread() is threading.main_thread():
             for signum, handler in handlers.items():  # as they were before ray.init
                 signal.signal(signum, handler)
@@ -338,6 +338,12 @@ def ray_session(workers: int | None, address: str | None = None) -> Iterator[Non
 
 
 _LOCAL_RAY = False  # whether the Ray instance this process runs on is a local one it started
+
+
+def _shutdown(ray: ModuleType) -> None:
+    global _LOCAL_RAY
+    _LOCAL_RAY = False
+    ray.shutdown()
 
 
 def _start_ray(ray: ModuleType, address: str | None, workers: int | None) -> tuple[bool, str]:
