@@ -19,11 +19,8 @@ Stopping, which `concurrent.futures` does not give:
 by `ray_address` or RAY_ADDRESS, else on a local Ray instance started for this call and shut
 down after it. Ray workers are reused between tasks, as the pool's are (every task starts
 and closes its own simulation; a fresh process per task would cost about 0.7 s each). A task
-may run on another machine: its result, not a file, is what comes back. Ctrl-C or SIGTERM
-stops every running task and re-raises: on a cluster by cancelling them (force); on the local
-instance this module started by shutting it down, which ends its workers (a forced cancel
-racing a task's reply can abort Ray's core worker, "Tried to complete task that was not
-pending", and the process would exit 1 instead of 130/143).
+may run on another machine: its result, not a file, is what comes back. The Ray side lives
+in `ray_backend.py` (`check_backend`, `ray_session`).
 """
 
 from __future__ import annotations
@@ -31,21 +28,16 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
-import shutil
 import signal
-import socket
 import sys
-import tempfile
 import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
 from multiprocessing.connection import Connection, wait
-from types import ModuleType
 from typing import Any
 
-from sapi_sumo.config import ConfigError, Terminated, user_os_error
+from sapi_sumo.config import ConfigError, user_os_error
 
 log = logging.getLogger(__name__)
 BACKENDS = ("local", "ray")
@@ -99,7 +91,9 @@ def run_tasks(
     if not tasks:
         return
     if backend == "ray":
-        yield from _run_on_ray(fn, tasks, workers, ray_address)
+        from sapi_sumo.ray_backend import run_on_ray
+
+        yield from run_on_ray(fn, tasks, workers, ray_address)
         return
     workers = workers or default_workers()
     if workers <= 1 or len(tasks) == 1:
@@ -229,184 +223,12 @@ def exit_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-# --------------------------------------------------------------------------------------------
-# Ray
-
-
-def check_backend(backend: str, ray_address: str | None = None) -> None:
-    """A known backend whose engine is installed and, for Ray, a cluster address (given, or
-    RAY_ADDRESS) where something listens; otherwise a one-line ConfigError."""
-    if backend not in BACKENDS:
-        raise ConfigError(f"--backend: {backend!r} must be one of {', '.join(BACKENDS)}")
-    if backend == "ray":
-        _import_ray()
-        if ray_address:
-            _check_reachable(ray_address, "--ray-address")
-        elif os.environ.get("RAY_ADDRESS"):
-            _check_reachable(os.environ["RAY_ADDRESS"], "RAY_ADDRESS")
-
-
-def _check_reachable(address: str, key: str) -> None:
-    """Fail at once on a host:port nobody listens at (ray.init would retry for minutes)."""
-    host, sep, port = address.removeprefix("ray://").rpartition(":")
-    if not sep or not port.isdigit():
-        return  # "auto", "local" or another form that Ray resolves itself
-    try:
-        with socket.create_connection((host, int(port)), timeout=5.0):
-            pass
-    except OSError as exc:
-        reason = exc.strerror or type(exc).__name__
-        raise ConfigError(f"{key}: no Ray cluster answers at {address} ({reason})") from None
-
-
-def _import_ray() -> ModuleType:
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage report from a tool run
-    try:
-        import ray
-    except ImportError:
-        raise ConfigError(f"--backend ray: Ray is not installed; {RAY_INSTALL}") from None
-    return ray
-
-
-def _run_on_ray(
-    fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int | None, address: str | None
-) -> Iterator[tuple[int, Any]]:
-    ray = _import_ray()
-    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    started, scratch = _start_ray(ray, address, workers)
-    signalled: list[int] = []
-
-    def on_sigterm(signum: int, _frame: object) -> None:
-        signalled.append(signum)
-        raise Terminated("terminated (SIGTERM)")
-
-    main_thread = threading.current_thread() is threading.main_thread()
-    if main_thread:
-        signal.signal(signal.SIGTERM, on_sigterm)  # after ray.init, which installs its own
-    remote = ray.remote(num_cpus=1)(fn)
-    queue = list(range(len(tasks)))[::-1]  # popped from the end: task order
-    running: dict[Any, int] = {}
-    limit = workers or len(tasks)
-    try:
-        while queue or running:
-            while queue and len(running) < limit:
-                index = queue.pop()
-                running[remote.remote(tasks[index])] = index
-            # a short timeout keeps the loop responsive to signals; while Ray blocks, an
-            # exception from a signal handler reaches us as a plain KeyboardInterrupt
-            done, _ = ray.wait(list(running), num_returns=1, timeout=0.5)
-            for ref in done:
-                index = running.pop(ref)
-                yield index, _ray_result(ray, ref)
-    except KeyboardInterrupt as exc:
-        if signalled and not isinstance(exc, Terminated):
-            raise Terminated("terminated (SIGTERM)") from None
-        raise
-    finally:
-        for ref in running if not _LOCAL_RAY else ():  # a local Ray ends with its shutdown
-            try:
-                ray.cancel(ref, force=True)
-            except Exception:  # noqa: BLE001 - a task that ended meanwhile; shutdown follows
-                pass
-        if started:
-            _shutdown(ray)
-        if main_thread:
-            for signum, handler in handlers.items():
-                signal.signal(signum, handler)
-        if scratch:
-            shutil.rmtree(scratch, ignore_errors=True)
-
-
-@contextmanager
-def ray_session(workers: int | None, address: str | None = None) -> Iterator[None]:
-    """One Ray instance (or cluster connection) for several `run_tasks(..., backend="ray")`
-    calls: each call inside finds Ray initialised and leaves it running, so a build of two
-    passes (data/presize.py) pays Ray's start once; this shuts down what it started."""
-    ray = _import_ray()
-    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    started, scratch = _start_ray(ray, address, workers)
-    try:
-        yield
-    finally:
-        if started:
-            _shutdown(ray)
-        if threading.current_thread() is threading.main_thread():
-            for signum, handler in handlers.items():  # as they were before ray.init
-                signal.signal(signum, handler)
-        if scratch:
-            shutil.rmtree(scratch, ignore_errors=True)
-
-
-_LOCAL_RAY = False  # whether the Ray instance this process runs on is a local one it started
-
-
-def _shutdown(ray: ModuleType) -> None:
-    global _LOCAL_RAY
-    _LOCAL_RAY = False
-    ray.shutdown()
-
-
-def _start_ray(ray: ModuleType, address: str | None, workers: int | None) -> tuple[bool, str]:
-    """Join the cluster at `address` (or RAY_ADDRESS), else start a local instance with
-    `workers` CPUs (default all cores) whose session files live in a short-lived folder.
-    Returns (whether this call connected, that folder or "")."""
-    if ray.is_initialized():
-        return False, ""
-    address = address or os.environ.get("RAY_ADDRESS") or None
-    quiet = {"logging_level": logging.WARNING, "log_to_driver": False}
-    scratch = ""
-    try:
-        if address:
-            ray.init(address=address, **quiet)
-        else:
-            # a short path: Ray's sockets live there (AF_UNIX paths stop at 107 bytes)
-            scratch = tempfile.mkdtemp(prefix="sapi-ray-", dir="/tmp")
-            ray.init(
-                address="local",
-                num_cpus=workers or default_workers(),
-                include_dashboard=False,
-                _temp_dir=scratch,
-                **quiet,
-            )
-    except (ConnectionError, RuntimeError, ValueError) as exc:
-        if scratch:
-            shutil.rmtree(scratch, ignore_errors=True)
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
-        where = f"--ray-address {address}" if address else "--backend ray"
-        raise ConfigError(f"{where}: cannot start or join a Ray cluster ({first})") from None
-    global _LOCAL_RAY
-    _LOCAL_RAY = not address
-    cpus = int(ray.cluster_resources().get("CPU", 0))
-    log.info("Ray: %s with %d CPUs", f"cluster {address}" if address else "local", cpus)
-    return True, scratch
-
-
-def _ray_result(ray: ModuleType, ref: Any) -> Any:
-    """The task's return value; its failure as the pool reports one."""
-    try:
-        return ray.get(ref)
-    except ray.exceptions.RayTaskError as exc:
-        cause = exc.cause
-        if isinstance(cause, ConfigError):
-            raise ConfigError(str(cause)) from None
-        if isinstance(cause, OSError) and user_os_error(cause):
-            raise OSError(cause.errno, cause.strerror, cause.filename) from None
-        if isinstance(cause, KeyboardInterrupt):  # Ctrl-C reached the worker first
-            raise KeyboardInterrupt() from None
-        raise WorkerError(f"{type(cause).__name__}: {cause}", str(exc)) from None
-    except ray.exceptions.RayError as exc:  # a worker or node lost after Ray's retries
-        first = (str(exc).strip().splitlines() or [""])[0][:200]
-        raise WorkerError(f"a Ray task failed: {type(exc).__name__}: {first}", str(exc)) from None
-
-
 __all__ = [
     "BACKENDS",
     "RAY_INSTALL",
     "WorkerError",
-    "check_backend",
     "check_workers",
     "default_workers",
     "exit_with_parent",
-    "ray_session",
     "run_tasks",
 ]

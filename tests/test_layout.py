@@ -13,7 +13,7 @@ from sapi_sumo.config import ConfigError, apply_overrides, load_profile, profile
 
 PACKAGE = Path(sapi_sumo.__file__).resolve().parent
 # Modules at the package root every room may use; they import no room themselves.
-SHARED = {"config", "io", "horizon", "parallel", "progress"}
+SHARED = {"config", "io", "horizon", "parallel", "ray_backend", "progress"}
 # room -> rooms it may import (besides itself and SHARED). README "The pipeline" draws this.
 ALLOWED = {
     "commands": {"sumo", "scene", "data", "models", "learn", "report", "viz", "cli"},
@@ -28,6 +28,8 @@ ALLOWED = {
     "__main__": {"cli"},
     "__init__": set(),
     **{name: set() for name in SHARED},
+    "parallel": {"ray_backend"},  # run_tasks(backend="ray") hands over to ray_backend
+    "ray_backend": {"parallel"},  # which reports failures as the pool does (WorkerError)
 }
 
 

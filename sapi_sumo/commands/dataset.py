@@ -88,7 +88,8 @@ def run(args: argparse.Namespace) -> int:
     from sapi_sumo.config import ConfigError, load_profile, replace
     from sapi_sumo.data.builder import build_dataset
     from sapi_sumo.data.config import dataset_config
-    from sapi_sumo.parallel import check_backend, check_workers
+    from sapi_sumo.parallel import check_workers
+    from sapi_sumo.ray_backend import check_backend
 
     check_backend(args.backend, args.ray_address)
     if args.ray_address and args.backend != "ray":

@@ -65,8 +65,9 @@ from sapi_sumo.io import (
     claim_folder,
     read_json,
 )
-from sapi_sumo.parallel import check_backend, check_workers, ray_session, run_tasks
+from sapi_sumo.parallel import check_workers, run_tasks
 from sapi_sumo.progress import progress
+from sapi_sumo.ray_backend import check_backend, ray_session
 from sapi_sumo.sumo.behaviour import DEFAULT_PRESET
 from sapi_sumo.sumo.binaries import sumo_version
 from sapi_sumo.sumo.family_net import MEMBER_FILES
