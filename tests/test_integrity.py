@@ -29,6 +29,7 @@ from sapi_sumo.data import integrity
 from sapi_sumo.data.builder import build_dataset
 from sapi_sumo.data.config import DatasetConfig
 from sapi_sumo.data.manifest import open_dataset
+from sapi_sumo.data.mix import make_mixed_loader
 from sapi_sumo.data.stream import make_loader
 from sapi_sumo.io import sha256_of
 from sapi_sumo.parallel import run_tasks
@@ -160,6 +161,11 @@ def test_shards_are_hashed_once_per_process_and_again_when_changed(data, tmp_pat
         loader.dataset.set_epoch(epoch)
         assert sum(len(b["index"]) for b in loader) == info.split_rows("train")
     assert hashed() == 3  # not per epoch, nor per loader worker
+    mixed = make_mixed_loader([info, info], [1.0, 1.0], "train", 8, workers=2)
+    for epoch in range(2):
+        mixed.dataset.set_epoch(epoch)
+        assert sum(len(b["index"]) for b in mixed) > 0
+    assert hashed() == 3  # the mixed loader (train --data A --data B) too
     (shard,) = copy.glob("train/*.parquet")
     flip(shard)  # changed under a running training: a new file state, hashed again
     with pytest.raises(Exception, match=f"{shard.name}: sha256 [0-9a-f]{{64}} differs"):

@@ -27,9 +27,10 @@ import torch
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from sapi_sumo.config import ConfigError
+from sapi_sumo.data.integrity import remember_digests
 from sapi_sumo.data.manifest import DatasetInfo
 from sapi_sumo.data.shards import open_shard, read_group
-from sapi_sumo.data.stream import DEFAULT_BUFFER_GROUPS, ShardStream, _Pool, _to_tensors
+from sapi_sumo.data.stream import DEFAULT_BUFFER_GROUPS, ShardStream, count_batches, pooled_batches
 
 Unit = tuple[int, int, int, int, int]  # dataset, shard, row group, first index, rows
 
@@ -69,6 +70,7 @@ class MixedStream(IterableDataset):
         self.buffer_groups, self.drop_last = buffer_groups, drop_last
         self.rank, self.world_size = int(rank), int(world_size)
         self.units: list[list[Unit]] = []
+        self._digests: dict[tuple[str, int, int], str] = {}  # handed to spawned workers
         base = 0
         for d, info in enumerate(self.datasets):
             if split not in info.shards:  # an imported dataset may hold only some splits
@@ -76,6 +78,7 @@ class MixedStream(IterableDataset):
                 continue
             stream = ShardStream(info, split, 1, shuffle=False)
             self.units.append([(d, s, g, base + off, rows) for s, g, off, rows in stream.units])
+            self._digests.update(stream._digests)
             base += stream.rows
         sizes = [len(u) for u in self.units]
         weights = list(weights) if weights else [float(n) for n in sizes]
@@ -117,9 +120,7 @@ class MixedStream(IterableDataset):
     def num_batches(self, num_workers: int | None = None, rank: int | None = None) -> int:
         k = max(1, self.workers if num_workers is None else num_workers)
         per_worker = [sum(u[4] for u in self._worker_units(w, k, rank)) for w in range(k)]
-        if self.drop_last:
-            return sum(rows // self.batch_size for rows in per_worker)
-        return sum(math.ceil(rows / self.batch_size) for rows in per_worker)
+        return count_batches(per_worker, self.batch_size, self.drop_last)
 
     def steps_per_epoch(self) -> int:
         return max(self.num_batches(rank=r) for r in range(self.world_size))
@@ -130,32 +131,24 @@ class MixedStream(IterableDataset):
     def __iter__(self) -> Iterator[dict[str, torch.Tensor]]:
         info = get_worker_info()
         worker, num_workers = (0, 1) if info is None else (info.id, info.num_workers)
+        remember_digests(self._digests)  # a spawned worker: the checks made in __init__
         units = self._worker_units(worker, num_workers)
         rng = np.random.default_rng([self.seed, self.epoch, worker + self.rank * num_workers, 2])
         files: dict[tuple[int, int], pq.ParquetFile] = {}
-        pool = _Pool()
-        for position, (d, s, group, offset, rows) in enumerate(units):
-            dataset = self.datasets[d]
-            shard = dataset.split_shards(self.split)[s]
-            if (d, s) not in files:
-                files[(d, s)] = open_shard(dataset, shard)
-            arrays = read_group(files[(d, s)], group, dataset, shard.path)
-            arrays["index"] = np.arange(offset, offset + rows, dtype=np.int64)
-            pool.add(arrays)
-            last = position == len(units) - 1
-            if not last and pool.parts < self.buffer_groups:
-                continue
-            order = rng.permutation(len(pool))
-            full = len(pool) // self.batch_size * self.batch_size
-            for start in range(0, full, self.batch_size):
-                yield _to_tensors(pool.take(order[start : start + self.batch_size]))
-            rest = order[full:]
-            if last:
-                if len(rest) and not self.drop_last:
-                    yield _to_tensors(pool.take(rest))
-                pool = _Pool()
-            else:
-                pool = pool.keep(rest)
+
+        def groups() -> Iterator[dict[str, np.ndarray]]:
+            for d, s, group, offset, rows in units:
+                dataset = self.datasets[d]
+                shard = dataset.split_shards(self.split)[s]
+                if (d, s) not in files:
+                    files[(d, s)] = open_shard(dataset, shard)
+                arrays = read_group(files[(d, s)], group, dataset, shard.path)
+                arrays["index"] = np.arange(offset, offset + rows, dtype=np.int64)
+                yield arrays
+
+        yield from pooled_batches(
+            groups(), len(units), self.batch_size, rng, self.buffer_groups, self.drop_last
+        )
 
 
 def _mean_rows(units: Sequence[Unit]) -> float:

@@ -27,7 +27,7 @@ so a training hashes its shards once, not once per epoch or worker.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator, Sequence
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -161,9 +161,7 @@ class ShardStream(IterableDataset):
         workers (default: self.workers)."""
         k = max(1, self.workers if num_workers is None else num_workers)
         per_worker = [sum(u[3] for u in self._worker_units(w, k, rank)) for w in range(k)]
-        if self.drop_last:
-            return sum(rows // self.batch_size for rows in per_worker)
-        return sum(math.ceil(rows / self.batch_size) for rows in per_worker)
+        return count_batches(per_worker, self.batch_size, self.drop_last)
 
     def steps_per_epoch(self) -> int:
         """Batches of the busiest rank this epoch: the steps every rank takes (len(self)
@@ -185,29 +183,60 @@ class ShardStream(IterableDataset):
         rng = np.random.default_rng([self.seed, self.epoch, stream_id, 1])
         shards = self.info.split_shards(self.split)
         files: dict[int, pq.ParquetFile] = {}
-        pool = _Pool()
-        for position, (shard_index, group, offset, rows) in enumerate(units):
-            shard = shards[shard_index]
-            if shard_index not in files:
-                files[shard_index] = open_shard(self.info, shard)
-            arrays = read_group(files[shard_index], group, self.info, shard.path)
-            arrays["index"] = np.arange(offset, offset + rows, dtype=np.int64)
-            pool.add(arrays)
-            last = position == len(units) - 1
-            if not last and self.shuffle and pool.parts < self.buffer_groups:
-                continue
-            pool_rows = len(pool)
-            order = rng.permutation(pool_rows) if self.shuffle else np.arange(pool_rows)
-            full = pool_rows // self.batch_size * self.batch_size
-            for start in range(0, full, self.batch_size):
-                yield _to_tensors(pool.take(order[start : start + self.batch_size]))
-            rest = order[full:]
-            if last:
-                if len(rest) and not self.drop_last:
-                    yield _to_tensors(pool.take(rest))
-                pool = _Pool()
-            else:  # keep the remainder (under one batch) for the next buffer
-                pool = pool.keep(rest)
+
+        def groups() -> Iterator[dict[str, np.ndarray]]:
+            for shard_index, group, offset, rows in units:
+                shard = shards[shard_index]
+                if shard_index not in files:
+                    files[shard_index] = open_shard(self.info, shard)
+                arrays = read_group(files[shard_index], group, self.info, shard.path)
+                arrays["index"] = np.arange(offset, offset + rows, dtype=np.int64)
+                yield arrays
+
+        yield from pooled_batches(
+            groups(), len(units), self.batch_size, rng if self.shuffle else None,
+            self.buffer_groups, self.drop_last,
+        )  # fmt: skip
+
+
+def count_batches(rows_per_worker: Sequence[int], batch_size: int, drop_last: bool) -> int:
+    """Batches in an epoch whose workers hold these many rows each (each ends with its own
+    partial batch unless drop_last)."""
+    if drop_last:
+        return sum(rows // batch_size for rows in rows_per_worker)
+    return sum(math.ceil(rows / batch_size) for rows in rows_per_worker)
+
+
+def pooled_batches(
+    groups: Iterable[dict[str, np.ndarray]],
+    n_groups: int,
+    batch_size: int,
+    rng: np.random.Generator | None,
+    buffer_groups: int,
+    drop_last: bool,
+) -> Iterator[dict[str, torch.Tensor]]:
+    """Batches of `n_groups` row groups read in order: with `rng`, up to `buffer_groups`
+    groups are pooled and shuffled, and the remainder under one batch is carried into the
+    next pool; without, each group is cut into batches in order. The last partial batch is
+    yielded unless drop_last."""
+    pool = _Pool()
+    for position, arrays in enumerate(groups):
+        pool.add(arrays)
+        last = position == n_groups - 1
+        if not last and rng is not None and pool.parts < buffer_groups:
+            continue
+        pool_rows = len(pool)
+        order = rng.permutation(pool_rows) if rng is not None else np.arange(pool_rows)
+        full = pool_rows // batch_size * batch_size
+        for start in range(0, full, batch_size):
+            yield _to_tensors(pool.take(order[start : start + batch_size]))
+        rest = order[full:]
+        if last:
+            if len(rest) and not drop_last:
+                yield _to_tensors(pool.take(rest))
+            pool = _Pool()
+        else:  # keep the remainder (under one batch) for the next buffer
+            pool = pool.keep(rest)
 
 
 def make_loader(
@@ -250,4 +279,4 @@ def make_loader(
     )
 
 
-__all__ = ["ShardStream", "make_loader"]
+__all__ = ["ShardStream", "count_batches", "make_loader", "pooled_batches"]
