@@ -331,12 +331,12 @@ def _write(
                 _write_scenario(out / split / sid, sid, table, doc)
                 tracks_in = len(set(table["track_id"].to_pylist()))
                 rows.append([split, sid, sample_id, run_id, chosen["vehicle_id"][i],
-                             chosen["time_s"][i], network_stem(tracks.network), tracks_in])  # fmt: skip
+                             chosen["time_s"][i], _map_name(tracks.network), tracks_in])  # fmt: skip
                 counts[split] += 1
     finally:
         bar.close()
     for network, net_map in maps.items():
-        name = network_stem(network).removesuffix(".json")  # an imported AV2 map archive
+        name = _map_name(network)
         lane_ids = {str(v): k for k, v in sorted(net_map.lane_ids.items(), key=lambda kv: kv[1])}
         atomic_write_json(out / f"lane_ids_{name}.json", lane_ids)
     buffer = io.StringIO()
@@ -361,6 +361,12 @@ def _write(
     atomic_write_json(out / "export.json", summary)
     log.info("AV2 export: %s scenarios in %s (skipped: %s)", counts, out, skipped or "none")
     return summary
+
+
+def _map_name(network: str | Path) -> str:
+    """A network's name in export.csv and lane_ids_<name>.json: its stem, and for an imported
+    run its AV2 map archive's name without `.json`."""
+    return network_stem(network).removesuffix(".json")
 
 
 __all__ = [
